@@ -5,7 +5,8 @@ CC      ?= cc
 STD      = -std=c99 -pedantic
 WARN     = -Wall -Wextra -Wshadow -Wstrict-prototypes -Wmissing-prototypes \
            -Wpointer-arith -Wcast-align -Wwrite-strings -Wundef -Wvla
-OPT      = -O2
+# -O3 turns the lane loops of the noise (gradient_noise_lanes) into SIMD code.
+OPT      = -O3 -march=native
 WERROR   = $(if $(CI),-Werror)
 SAN      = -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer -g
 SANFLAGS = $(if $(SANITIZE),$(SAN))
@@ -106,7 +107,7 @@ references: volren scenes
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md. About 14 minutes on 2 cores.
 bench: volren scenes tests/bench_lookup
-	tests/bench.sh docs/performance.md
+	OPT='$(OPT)' tests/bench.sh docs/performance.md
 
 tests/bench_lookup: tests/bench_lookup.c volren.c volren.h | deps
 	$(CC) $(CFLAGS) -DVR_NO_MAIN -o $@ tests/bench_lookup.c $(LDLIBS)

@@ -273,65 +273,93 @@ static uint32_t hash_xyz(uint32_t hxy, uint32_t z)
 }
 
 /* Dot product of the offset (x, y, z) from a lattice point with one of the
-   12 cube-edge gradients that the hash picks (Perlin's improved noise). A
-   table, not a switch: the hash is random, so a branch would mispredict. */
-static double gradient_dot(uint32_t h, double x, double y, double z)
+   12 cube-edge gradients that the hash picks (Perlin's improved noise),
+     g = h mod 12:  (+-x +-y) for g < 4,  (+-x +-z) for g < 8,  else (+-y +-z),
+   with bit 0 of g the first sign and bit 1 the second. Selections, not a
+   table: they stay in SIMD registers (see gradient_noise_lanes). */
+static float gradient_dot(uint32_t h, float x, float y, float z)
 {
-    static const double edge[12][3] = {
-        {1, 1, 0}, {-1, 1, 0}, {1, -1, 0}, {-1, -1, 0}, {1, 0, 1}, {-1, 0, 1},
-        {1, 0, -1}, {-1, 0, -1}, {0, 1, 1}, {0, -1, 1}, {0, 1, -1}, {0, -1, -1}};
-    const double *g = edge[h % 12];
-    return g[0] * x + g[1] * y + g[2] * z;
+    uint32_t g = h % 12;
+    float u = g < 8 ? x : y, v = g < 4 ? y : z;
+    return (g & 1 ? -u : u) + (g & 2 ? -v : v);
 }
 
 /* Quintic fade 6t^5 - 15t^4 + 10t^3: zero first and second derivative at
    0 and 1, so the noise is smooth across cells. */
-static double fade(double t) { return t * t * t * (t * (t * 6 - 15) + 10); }
+static float fade(float t) { return t * t * t * (t * (t * 6 - 15) + 10); }
+static float lerpf(float a, float b, float t) { return a + t * (b - a); }
 static double lerp(double a, double b, double t) { return a + t * (b - a); }
 
-/* Lattice coordinate of a (finite) double, wrapped to 32 bits: the noise
-   repeats every 2^32 cells, which keeps huge coordinates defined. Within
-   +-2^31 fmod would return its argument, so the slow path is rare. */
-static uint32_t lattice(double floor_x)
+/* The lattice coordinate of floor(x), wrapped to 32 bits: the noise
+   repeats every 2^32 cells, which keeps huge coordinates defined. The
+   remainder c - 2^32 floor(c / 2^32) is exact in doubles, and branch-free. */
+static uint32_t lattice(double c)
 {
-    if (fabs(floor_x) < 2147483648.0) return (uint32_t)(int32_t)floor_x;
-    return (uint32_t)(int64_t)fmod(floor_x, 4294967296.0);
+    double wrapped = c - 4294967296.0 * floor(c * (1.0 / 4294967296.0));  /* in [0, 2^32) */
+    return (uint32_t)(int32_t)(wrapped - 2147483648.0) + 2147483648u;
 }
 
 /* Gradient noise in about [-1, 1], 0 at every lattice point: the gradients
    of the cell's 8 corners, dotted with the offsets from them, blended with
-   the fade weights (trilinear interpolation). */
-static double gradient_noise(vr_vec3 p, uint32_t seed)
+   the fade weights (trilinear interpolation).
+   fBm's octaves are independent noises, so they are computed side by side,
+   NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
+   seed[l]. The loop does the same branch-free arithmetic in each lane, which
+   the compiler turns into SIMD instructions (-O3): four octaves cost little
+   more than one. */
+#define NOISE_LANES 4
+static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
+                                 const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
 {
-    double fx = floor(p.x), fy = floor(p.y), fz = floor(p.z);
-    double x = p.x - fx, y = p.y - fy, z = p.z - fz;
-    uint32_t ix = lattice(fx), iy = lattice(fy), iz = lattice(fz);
-    uint32_t h0 = hash_x(seed, ix), h1 = hash_x(seed, ix + 1);
-    uint32_t h00 = hash_xy(h0, iy), h10 = hash_xy(h1, iy), h01 = hash_xy(h0, iy + 1), h11 = hash_xy(h1, iy + 1);
-    double u = fade(x), v = fade(y), w = fade(z);
-    double c000 = gradient_dot(hash_xyz(h00, iz), x, y, z);
-    double c100 = gradient_dot(hash_xyz(h10, iz), x - 1, y, z);
-    double c010 = gradient_dot(hash_xyz(h01, iz), x, y - 1, z);
-    double c110 = gradient_dot(hash_xyz(h11, iz), x - 1, y - 1, z);
-    double c001 = gradient_dot(hash_xyz(h00, iz + 1), x, y, z - 1);
-    double c101 = gradient_dot(hash_xyz(h10, iz + 1), x - 1, y, z - 1);
-    double c011 = gradient_dot(hash_xyz(h01, iz + 1), x, y - 1, z - 1);
-    double c111 = gradient_dot(hash_xyz(h11, iz + 1), x - 1, y - 1, z - 1);
-    return lerp(lerp(lerp(c000, c100, u), lerp(c010, c110, u), v),
-                lerp(lerp(c001, c101, u), lerp(c011, c111, u), v), w);
+    uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
+    float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
+    int a, l;
+    for (a = 0; a < 3; a++) {
+        double pa = axis(p, a);
+        for (l = 0; l < NOISE_LANES; l++) {
+            double x = pa * frequency[l], corner = floor(x);
+            cell[a][l] = lattice(corner);
+            offset[a][l] = (float)(x - corner);
+        }
+    }
+    for (l = 0; l < NOISE_LANES; l++) {
+        float x = offset[0][l], y = offset[1][l], z = offset[2][l];
+        uint32_t ix = cell[0][l], iy = cell[1][l], iz = cell[2][l];
+        float u = fade(x), v = fade(y), w = fade(z);
+        uint32_t h0 = hash_x(seed[l], ix), h1 = hash_x(seed[l], ix + 1);
+        uint32_t h00 = hash_xy(h0, iy), h10 = hash_xy(h1, iy), h01 = hash_xy(h0, iy + 1), h11 = hash_xy(h1, iy + 1);
+        float c000 = gradient_dot(hash_xyz(h00, iz), x, y, z);
+        float c100 = gradient_dot(hash_xyz(h10, iz), x - 1, y, z);
+        float c010 = gradient_dot(hash_xyz(h01, iz), x, y - 1, z);
+        float c110 = gradient_dot(hash_xyz(h11, iz), x - 1, y - 1, z);
+        float c001 = gradient_dot(hash_xyz(h00, iz + 1), x, y, z - 1);
+        float c101 = gradient_dot(hash_xyz(h10, iz + 1), x - 1, y, z - 1);
+        float c011 = gradient_dot(hash_xyz(h01, iz + 1), x, y - 1, z - 1);
+        float c111 = gradient_dot(hash_xyz(h11, iz + 1), x - 1, y - 1, z - 1);
+        out[l] = lerpf(lerpf(lerpf(c000, c100, u), lerpf(c010, c110, u), v),
+                       lerpf(lerpf(c001, c101, u), lerpf(c011, c111, u), v), w);
+    }
 }
 
-/* fBm(p) = sum_k 2^-k noise(2^k p) / sum_k 2^-k over k < octaves: detail at
-   every scale, still in about [-1, 1]. */
+/* fBm(p) = sum_k 2^-k noise_k(2^k p) / sum_k 2^-k over k < octaves, where
+   octave k's noise has seed + k: detail at every scale, still in about
+   [-1, 1]. Lanes past the last octave compute a value nobody adds. */
 static double fbm(vr_vec3 p, int octaves, uint32_t seed)
 {
-    double sum = 0, norm = 0, amplitude = 1;
-    int k;
-    for (k = 0; k < octaves; k++) {
-        sum += amplitude * gradient_noise(p, seed + (uint32_t)k);
-        norm += amplitude;
-        amplitude *= 0.5;
-        p = scale(p, 2.0);
+    double frequency[NOISE_LANES], sum = 0, norm = 0, amplitude = 1;
+    uint32_t seeds[NOISE_LANES];
+    float noise[NOISE_LANES];
+    int k, l;
+    for (k = 0; k < octaves; k += NOISE_LANES) {
+        for (l = 0; l < NOISE_LANES; l++) {
+            frequency[l] = (double)(1u << (k + l));
+            seeds[l] = seed + (uint32_t)(k + l);
+        }
+        gradient_noise_lanes(p, frequency, seeds, noise);
+        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) {
+            sum += amplitude * noise[l];
+            norm += amplitude;
+        }
     }
     return sum / norm;
 }
@@ -555,7 +583,9 @@ static int survives_roulette(vr_vec3 *T, rng *rnd)
 /* The same on an optical depth, T = exp(-tau): T / q is tau + log q. */
 static int tau_survives_roulette(vr_vec3 *tau, rng *rnd)
 {
-    double q = exp(-min3(*tau)) / RR_THRESHOLD;
+    double q;
+    if (min3(*tau) <= -log(RR_THRESHOLD)) return 1;  /* q >= 1, without an exp per step */
+    q = exp(-min3(*tau)) / RR_THRESHOLD;
     if (q >= 1) return 1;
     if (rng_uniform(rnd) >= q) return 0;
     *tau = add(*tau, v3s(log(q)));

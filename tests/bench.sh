@@ -18,7 +18,7 @@ echo "# volren: performance"
 echo
 echo "Written by \`make bench\` (tests/bench.sh) on $(date -u +%Y-%m-%d):"
 echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores;"
-echo "$(cc --version | head -1); \`-O2 -fopenmp\`. Times are wall-clock seconds of one run."
+echo "$(cc --version | head -1); \`${OPT:-see Makefile} -fopenmp\`. Times are wall-clock seconds of one run."
 echo
 echo "## Benchmark scenes, brute force (a marched shadow ray at every camera step)"
 echo

@@ -710,7 +710,18 @@ static void noise_density_should_be_smooth_nonnegative_and_seeded(void **state)
     assert_near(sum / 20000, 1, 0.5);     /* fluctuates around 1 */
     assert_true(max_jump < 1e-3);        /* continuous */
     assert_true(lo < -0.3 && hi > 0.3);  /* and it does vary */
-    assert_near(gradient_noise(v3(3, -7, 12), 9), 0, 1e-15);  /* 0 on the lattice */
+    assert_near(fbm(v3(3, -7, 12), 1, 9), 0, 1e-15);  /* 0 on the lattice */
+    for (i = 0; i < 100; i++) {  /* fBm is the weighted sum of its octaves, whichever lane computes them */
+        vr_vec3 x = v3(4 * rng_uniform(&rnd), 4 * rng_uniform(&rnd) - 2, 4 * rng_uniform(&rnd) - 9);
+        double octave_sum = 0, weight = 0;
+        int k;
+        for (k = 0; k < 6; k++) {
+            octave_sum += ldexp(fbm(scale(x, ldexp(1, k)), 1, 7 + (uint32_t)k), -k);
+            weight += ldexp(1, -k);
+        }
+        assert_near(fbm(x, 6, 7), octave_sum / weight, 1e-6);
+        assert_true(fbm(x, 6, 7) != fbm(x, 5, 7));  /* the sixth octave, in the second pass, counts */
+    }
     vr_scene_free(s);
 }
 
