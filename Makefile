@@ -71,6 +71,8 @@ tests/fuzz_%: tests/fuzz_%.c volren.c volren.h | deps
 # 10 elsewhere). The example grids come first: scenes and references use them.
 test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tests/fuzz_grid
 	./tests/test_volren
+	@echo "== every example of docs/scene-format.md renders"
+	bash tests/doc-examples.sh
 	@echo "== the suite again under ASan + UBSan"
 	./tests/test_volren_san
 	@echo "== a small render under valgrind"

@@ -446,6 +446,28 @@ static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
     }
 }
 
+/* An upper bound of d(x), for ratio tracking's majorant. Each corner of
+   the gradient noise is g . offset with two components of g +-1 and the
+   offset's in [-1, 1], so |noise| <= 2, and so is |fBm| (weights sum to 1):
+   noise and plume d <= 1 + 2 amplitude. A grid is bounded by its largest
+   voxel. */
+static double density_bound(const vr_density *d)
+{
+    double bound = 0;
+    size_t i, n;
+    switch (d->kind) {
+    case VR_DENSITY_NOISE:
+    case VR_DENSITY_PLUME:
+        return 1 + 2 * d->amplitude;
+    case VR_DENSITY_GRID:
+        n = (size_t)d->grid_size[0] * (size_t)d->grid_size[1] * (size_t)d->grid_size[2];
+        for (i = 0; i < n; i++) bound = fmax(bound, d->grid[i]);
+        return d->scale * bound;
+    default:
+        return 1;  /* constant and puff */
+    }
+}
+
 /* ======================================================================
    >>phase  Both directions point away from the scattering point:
    w_camera towards the camera, w_light towards the light. Light going
@@ -629,8 +651,57 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
     return tau;
 }
 
+/* The majorant of a span: sigma_bar = sum over its media of the density
+   bound times the largest extinction coefficient, so sigma_bar >= every
+   channel of sigma_t(x) there. */
+static double span_majorant(const vr_scene *s, const crossing *c, const int *active, int n)
+{
+    double sigma_bar = 0;
+    int k;
+    for (k = 0; k < n; k++) {
+        const vr_medium *m = &s->media[s->objects[c->object[active[k]]].medium];
+        sigma_bar += m->density.bound * max3(add(m->sigma_a, m->sigma_s));
+    }
+    return sigma_bar;
+}
+
+/* Ratio tracking (Novak, Selle and Jarosz 2014): an unbiased estimate of
+   T = exp(-integral_{t_min}^{t_max} sigma_t(s) ds) with no step at all.
+   Tentative collisions come at the events of a Poisson process of rate
+   sigma_bar >= sigma_t (free paths -log(1 - u) / sigma_bar); each one is
+   a null collision with probability 1 - sigma_t(x) / sigma_bar, and T is
+   the product of those probabilities:  E[T_est] = exp(-tau) exactly.
+   docs/theory.md, "Ratio tracking". Constant spans take exp(-sigma_t L);
+   roulette as in the march. */
+static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_max, rng *rnd)
+{
+    crossing c;
+    int active[VR_MAX_OBJECTS];
+    vr_vec3 T = v3s(1);
+    int b;
+    find_media(s, r, t_min, t_max, &c);
+    for (b = 0; b + 1 < c.n_breaks; b++) {
+        double a = c.breaks[b], end = c.breaks[b + 1], sigma_bar, t;
+        int n_active;
+        if (!(end > a) || !(n_active = active_media(&c, 0.5 * (a + end), active))) continue;
+        if (span_is_homogeneous(s, &c, active, n_active)) {
+            T = mul(T, vexp(scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), a - end)));
+        } else if ((sigma_bar = span_majorant(s, &c, active, n_active)) > 0) {
+            for (t = a - log(1 - rng_uniform(rnd)) / sigma_bar; t < end; t -= log(1 - rng_uniform(rnd)) / sigma_bar) {
+                vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, ray_at(r, t), NULL);
+                T = mul(T, sub(v3s(1), scale(sigma_t, 1 / sigma_bar)));
+                work.shadow_steps++;
+                if (!survives_roulette(&T, rnd)) return v3s(0);
+            }
+        }
+        if (!survives_roulette(&T, rnd)) return v3s(0);
+    }
+    return T;
+}
+
 /* T_shadow from x to a light at distance dist along unit direction w:
-   0 behind an opaque surface, else exp(-tau) marched with shadow_step. */
+   0 behind an opaque surface, else exp(-tau) marched with shadow_step
+   (march transmittance quadrature, the default) or ratio tracking. */
 static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist, rng *rnd)
 {
     ray r;
@@ -639,6 +710,7 @@ static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, dou
     r.dir = w;
     work.shadow_rays++;
     if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) return v3s(0);
+    if (s->march.ratio) return ratio_tracking(s, r, 0, dist, rnd);
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
     return vexp(scale(optical_depth(s, r, 0, dist, s->march.shadow_step, xi, rnd), -1));
 }
@@ -1281,7 +1353,8 @@ static const attr_spec camera_spec[] = {
     {"up", NUMBERS, 3, "X Y Z"}, {"fov", NUMBERS, 1, "an angle in degrees"}};
 static const attr_spec march_spec[] = {
     {"step", NUMBERS, 1, "a length"}, {"shadow_step", NUMBERS, 1, "a length"},
-    {"jitter", WORD, 1, "on or off"}, {"light_cache", INTEGER, 1, "nodes per axis (0 = off)"}};
+    {"jitter", WORD, 1, "on or off"}, {"light_cache", INTEGER, 1, "nodes per axis (0 = off)"},
+    {"transmittance", WORD, 1, "quadrature or ratio"}};
 static const attr_spec light_spec[] = {
     {"position", NUMBERS, 3, "X Y Z"}, {"intensity", NUMBERS, 3, "R G B"}};
 static const attr_spec material_spec[] = {{"diffuse", NUMBERS, 3, "R G B"}};
@@ -1333,7 +1406,7 @@ static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
 
 static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
 {
-    attr_value v[4];
+    attr_value v[COUNT(march_spec)];
     vr_status st = parse_attrs(p, "march", tok, 1, ntok, march_spec, COUNT(march_spec), v);
     if (st) return st;
     if (v[3].seen && !(v[3].num[0] == 0 || (v[3].num[0] >= 2 && v[3].num[0] <= VR_MAX_CACHE_RES)))
@@ -1342,6 +1415,11 @@ static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
     if (v[0].seen) s->march.step = v[0].num[0];
     if (v[1].seen) s->march.shadow_step = v[1].num[0];
     if (v[2].seen && (st = on_off(p, "jitter", v[2].word, &s->march.jitter))) return st;
+    if (v[4].seen) {
+        if (strcmp(v[4].word, "ratio") == 0) s->march.ratio = 1;
+        else if (strcmp(v[4].word, "quadrature") == 0) s->march.ratio = 0;
+        else return fail(p, "march 'transmittance' is 'quadrature' or 'ratio', not '%s'", v[4].word);
+    }
     if (!(s->march.step > 0) || !(s->march.shadow_step > 0))
         return fail(p, "march 'step' and 'shadow_step' must be greater than 0 (defaults %g and %g)",
                     VR_DEFAULT_STEP, VR_DEFAULT_SHADOW_STEP);
@@ -1474,6 +1552,7 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     if (d->kind == VR_DENSITY_GRID && d->scale < 0) return fail(p, "grid 'scale' must not be negative");
     if (d->amplitude < 0) return fail(p, "noise 'amplitude' must not be negative");
     if (d->kind == VR_DENSITY_GRID && (st = load_grid(p, v[M_DENSITY].file, d))) return st;  /* last: it allocates */
+    d->bound = density_bound(d);
     s->media[index] = m;
     s->n_media++;
     return VR_OK;
@@ -1612,8 +1691,18 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
         /* shadow rays march only varying densities (span_is_homogeneous) */
         camera_steps += across / s->march.step;
         if (s->media[o->medium].density.kind != VR_DENSITY_CONSTANT) {
-            step = fmin(step, s->march.shadow_step);
-            shadow_steps += across / s->march.shadow_step;
+            const vr_medium *m = &s->media[o->medium];
+            /* ratio tracking: about sigma_bar L tentative collisions, like steps of 1 / sigma_bar */
+            double shadow_step = !s->march.ratio ? s->march.shadow_step
+                                                 : 1 / (m->density.bound * max3(add(m->sigma_a, m->sigma_s)));
+            if (s->march.ratio && across / shadow_step > VR_MAX_STEPS) {
+                p->line = first_line[K_MARCH];
+                return fail(p, "ratio tracking would take %.3g collisions through the %s on line %d "
+                               "(at most %ld); for media this dense use 'transmittance quadrature'",
+                            across / shadow_step, o->shape == VR_SPHERE ? "sphere" : "box", o->line, VR_MAX_STEPS);
+            }
+            step = fmin(step, shadow_step);
+            shadow_steps += across / shadow_step;
         }
         if (!(across / step > VR_MAX_STEPS)) continue;
         p->line = first_line[K_MARCH] ? first_line[K_MARCH] : o->line;

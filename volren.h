@@ -23,6 +23,7 @@
        image W H                    spp N                 background R G B
        camera eye X Y Z target X Y Z up X Y Z fov DEG     (vertical fov)
        march step D shadow_step D jitter on|off light_cache RES
+             transmittance quadrature|ratio   (shadow rays: march or ratio tracking)
        light point position X Y Z intensity R G B         (W/sr)
        material NAME diffuse R G B
        medium NAME sigma_a R G B sigma_s R G B [emission R G B] [g G]
@@ -115,6 +116,7 @@ typedef struct {
     int    fade;           /* noise: 1 = also multiply by the puff profile */
     int    grid_size[3];   /* grid: voxels along x, y, z */
     float *grid;           /* grid: the values, x fastest; owned by the scene */
+    double bound;          /* d(x) <= bound everywhere: ratio tracking's majorant */
 } vr_density;
 
 typedef struct {
@@ -159,6 +161,7 @@ typedef struct {
     double shadow_step;    /* shadow-ray march step, scene units */
     int    jitter;         /* 1: random offset xi per ray; 0: xi = 0.5 */
     int    light_cache;    /* nodes per axis of the light cache; 0 = off, march every shadow ray */
+    int    ratio;          /* shadow-ray transmittance: 0 = quadrature (the march), 1 = ratio tracking */
 } vr_march;
 
 /* Defaults of the optional statements, documented in docs/scene-format.md. */

@@ -191,6 +191,86 @@ static void jittered_quadrature_should_be_unbiased_over_xi(void **state)
     vr_scene_free(s);
 }
 
+/* The mean of T = exp(-tau_est) over evenly spread xi: the expectation
+   of the jittered quadrature's transmittance through the puff (step dt). */
+static double quadrature_mean_T(const vr_scene *s, double dt)
+{
+    double mean = 0;
+    int k, K = 4000;
+    for (k = 0; k < K; k++) mean += exp(-puff_tau(s, dt, (k + 0.5) / K)) / K;
+    return mean;
+}
+
+static void quadrature_transmittance_bias_should_shrink_with_the_step(void **state)
+{
+    /* tau_est is unbiased, but E[exp(-tau_est)] > exp(-E[tau_est]) (Jensen):
+       T is biased upwards, by about Var(tau_est) T / 2, which shrinks like dt^2. */
+    vr_scene *s = scene_of(puff_scene);
+    double exact = exp(-2 * 16.0 / 15.0), previous = INFINITY;
+    static const double steps[] = {0.8, 0.4, 0.2, 0.1};
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(steps); i++) {
+        double bias = quadrature_mean_T(s, steps[i]) - exact;
+        assert_true(bias > 0);
+        assert_true(bias < previous / 3);  /* about 4x per halving */
+        previous = bias;
+    }
+    assert_true(previous < 1e-4 * exact);
+    vr_scene_free(s);
+}
+
+/* The mean and standard error of n ratio-tracking estimates of T along r
+   over [0, t1], per channel. */
+static vr_vec3 vsqrt(vr_vec3 a) { return v3(sqrt(a.x), sqrt(a.y), sqrt(a.z)); }
+
+static void ratio_mean(const vr_scene *s, ray r, double t1, int n, uint64_t seed, vr_vec3 *mean, vr_vec3 *se)
+{
+    vr_vec3 sum = v3s(0), sum2 = v3s(0);
+    int k;
+    for (k = 0; k < n; k++) {
+        rng rnd = rng_for_pixel(seed, (uint64_t)k);
+        vr_vec3 T = ratio_tracking(s, r, 0, t1, &rnd);
+        sum = add(sum, T);
+        sum2 = add(sum2, mul(T, T));
+    }
+    *mean = scale(sum, 1.0 / n);
+    *se = scale(vsqrt(sub(scale(sum2, 1.0 / n), mul(*mean, *mean))), 1 / sqrt(n - 1.0));
+}
+
+static void ratio_tracking_should_be_unbiased(void **state)
+{
+    /* A chromatic puff off-centre: at distance b from the centre the chord
+       has half length h = sqrt(R^2 - b^2) and tau = sigma_t 16 h^5 / (15 R^4). */
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nmarch transmittance ratio\n"
+                           "medium m sigma_a 0.5 1 2 sigma_s 0.5 1 1 density puff\n"
+                           "medium n sigma_a 0.4 0.4 0.4 sigma_s 0.4 0.4 0.4 density noise scale 2 amplitude 1.5\n"
+                           "sphere center 0 0 0 radius 1 medium m\n"
+                           "sphere center 0 0 5 radius 1 medium n\n");
+    const int N = 40000, K = 4000;
+    double h = sqrt(1 - 0.3 * 0.3), chord = 16 * pow(h, 5) / 15, quadrature = 0;
+    vr_vec3 exact = exp_neg(scale(v3(1, 2, 3), chord)), mean, se, T_noise;
+    ray r = ray_of(-2, 0.3, 0, 1, 0, 0), through_noise = ray_of(-2, 0.2, 5, 1, 0, 0.1);
+    int k;
+    (void)state;
+    ratio_mean(s, r, 4, N, 21, &mean, &se);
+    assert_near(mean.x, exact.x, 4.5 * se.x);
+    assert_near(mean.y, exact.y, 4.5 * se.y);
+    assert_near(mean.z, exact.z, 4.5 * se.z);
+    assert_true(se.z > 0 && se.z < 0.01 * exact.x);  /* it is a random estimate, and a tight test */
+    /* the quadrature's bias is small for a smooth medium (0.001 at step 1,
+       about one standard error here), but at step 1.6 for this chord of 1.9
+       it is about 100: a march in disguise would fail this test */
+    for (k = 0; k < K; k++) quadrature += exp(-optical_depth(s, r, 0, 4, 1.6, (k + 0.5) / K, NULL).z) / K;
+    assert_true(quadrature - exact.z > 4.5 * se.z);
+    /* noise: against a fine midpoint march, whose tau is exact to ~1e-8 */
+    T_noise = exp_neg(optical_depth(s, through_noise, 0, 4, 1e-4, 0.5, NULL));
+    ratio_mean(s, through_noise, 4, N, 22, &mean, &se);
+    assert_true(T_noise.x > 0.05 && T_noise.x < 0.9);
+    assert_near(mean.x, T_noise.x, 4.5 * se.x);
+    vr_scene_free(s);
+}
+
 /* ----------------------------------------------------------------------
    >>integrator: emission, in-scattering, surfaces
    ---------------------------------------------------------------------- */
@@ -916,6 +996,9 @@ static const bad_input bad_inputs[] = {
     {"camera eye 0 0 5 target 0 0 0 fov 180\n", 1, "between 0 and 180"},
     {CAM "march step 0\n", 2, "greater than 0"},
     {CAM "march jitter maybe\n", 2, "'jitter' is 'on' or 'off'"},
+    {CAM "march transmittance exact\n", 2, "'transmittance' is 'quadrature' or 'ratio'"},
+    {CAM "march transmittance ratio\nmedium m sigma_a 1e6 1 1 sigma_s 0 0 0 density puff\n"
+         "sphere center 0 0 0 radius 1 medium m\n", 2, "ratio tracking would take 2e+06 collisions"},
     {CAM "march light_cache 1\n", 2, "'light_cache' is 0 (off) or from 2 to 256"},
     {CAM "march light_cache 256\nlight point position 0 3 0 intensity 1 1 1\n"
          "medium m sigma_a 1 1 1 sigma_s 1 1 1\nsphere center 0 0 0 radius 1 medium m\n"
@@ -1644,6 +1727,8 @@ int main(void)
         cmocka_unit_test(overlapping_media_should_add_their_coefficients),
         cmocka_unit_test(quadrature_error_should_shrink_with_the_step),
         cmocka_unit_test(jittered_quadrature_should_be_unbiased_over_xi),
+        cmocka_unit_test(quadrature_transmittance_bias_should_shrink_with_the_step),
+        cmocka_unit_test(ratio_tracking_should_be_unbiased),
         cmocka_unit_test(emission_absorption_should_match_closed_form),
         cmocka_unit_test(camera_inside_an_emitting_medium_should_see_its_closed_form),
         cmocka_unit_test(single_scattering_should_match_a_high_order_quadrature),
