@@ -19,7 +19,7 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run test fuzz bench references scenes deps clean
+.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check
 SHELL = /bin/bash
 
 all: volren
@@ -77,7 +77,18 @@ test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tes
 	./tests/test_volren_san
 	@echo "== a small render under valgrind"
 	valgrind -q --error-exitcode=1 --leak-check=full ./volren -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
+	@$(MAKE) --no-print-directory assignment-check
 	@$(MAKE) --no-print-directory fuzz
+
+# The student tree (docs/assignments.md): every SOLUTION region of volren.c
+# a stub, or only those named, as in `make assignment REGIONS="phase"`.
+assignment:
+	tests/assignment.sh tree dist/assignment $(REGIONS)
+
+# The stubbed tree builds without warnings, each region's tests fail with it
+# a stub, and the solution re-inserted is volren.c again and passes.
+assignment-check: volren tests/test_volren
+	tests/assignment.sh check
 
 FUZZ_SECONDS ?= $(if $(CI),60,10)
 FUZZ_WORK    ?= /tmp/volren-fuzz

@@ -245,6 +245,13 @@ static int nearest_surface(const vr_scene *s, ray r, double t_min, double t_max,
    smoothly (zero slope) to 0 at the boundary. */
 static double puff_profile(const vr_object *o, vr_vec3 p)
 {
+    /* SOLUTION BEGIN heterogeneous
+       TODO (lecture: heterogeneous media, d(x)): the puff profile
+       d = (1 - r^2)^2 for r < 1, else 0, with r = |p| / R for a sphere and
+       r = |p / h| (h = the box's half extents) for a box.
+       The stub's d = 1 leaves the medium homogeneous.
+       STUB: (void)o; (void)p;
+       STUB: return 1; */
     double r2;
     if (o->shape == VR_SPHERE) {
         if (o->radius <= 0) return 0;
@@ -255,6 +262,7 @@ static double puff_profile(const vr_object *o, vr_vec3 p)
         r2 = dot(q, q);
     }
     return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
+    /* SOLUTION END */
 }
 
 /* The integer hash of a lattice point (x, y, z), in three steps, so that
@@ -391,6 +399,13 @@ static double plume_profile(const vr_density *d, const vr_object *o, vr_vec3 p)
    the file's own bounding box is ignored, as Mitsuba does by default). */
 static double grid_lookup(const vr_density *d, const vr_object *o, vr_vec3 x)
 {
+    /* SOLUTION BEGIN heterogeneous
+       TODO (lecture: heterogeneous media, voxel grids): trilinear
+       interpolation of the voxel values d->grid (x fastest, d->grid_size[]
+       voxels per axis), which sit at the voxel centres of the object's box
+       o->min..o->max; clamp to the edge voxels near the faces.
+       STUB: (void)d; (void)o; (void)x; (void)lerp;
+       STUB: return 1; */
     const float *v = d->grid;
     size_t nx = (size_t)d->grid_size[0], nxy = nx * (size_t)d->grid_size[1];
     size_t i0[3], i1[3];
@@ -411,6 +426,7 @@ static double grid_lookup(const vr_density *d, const vr_object *o, vr_vec3 x)
                 lerp(lerp(VOXEL(i0[0], i0[1], i1[2]), VOXEL(i1[0], i0[1], i1[2]), f[0]),
                      lerp(VOXEL(i0[0], i1[1], i1[2]), VOXEL(i1[0], i1[1], i1[2]), f[0]), f[1]), f[2]);
 #undef VOXEL
+    /* SOLUTION END */
 }
 
 /* >>stats  What a render did, counted per thread (OpenMP threadprivate,
@@ -475,7 +491,14 @@ static double density_bound(const vr_density *d)
    ====================================================================== */
 
 /* f_p = 1 / (4 pi): every direction alike; integrates to 1 over the sphere. */
-static double phase_isotropic(void) { return 1.0 / (4.0 * PI); }
+static double phase_isotropic(void)
+{
+    /* SOLUTION BEGIN phase
+       TODO (lecture: phase functions): isotropic, f_p = 1 / (4 pi).
+       STUB: return 0; */
+    return 1.0 / (4.0 * PI);
+    /* SOLUTION END */
+}
 
 /* Henyey-Greenstein:
      f_p(cos_theta) = (1 - g^2) / (4 pi (1 + g^2 + 2 g cos_theta)^(3/2))
@@ -484,8 +507,14 @@ static double phase_isotropic(void) { return 1.0 / (4.0 * PI); }
    Mitsuba 3. The denominator is >= (1 - |g|)^2 > 0 since |g| < 1. */
 static double phase_hg(double g, double cos_theta)
 {
+    /* SOLUTION BEGIN phase
+       TODO (lecture: Henyey-Greenstein), with cos_theta = dot(w_camera, w_light):
+       f_p = (1 - g^2) / (4 pi (1 + g^2 + 2 g cos_theta)^(3/2)).
+       STUB: (void)g; (void)cos_theta;
+       STUB: return 0; */
     double denom = 1 + g * g + 2 * g * cos_theta;
     return (1 - g * g) / (4.0 * PI * denom * sqrt(denom));
+    /* SOLUTION END */
 }
 
 /* ======================================================================
@@ -635,15 +664,25 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
         n_active = active_media(&c, a + 0.5 * span, active);
         if (n_active == 0) continue;
         if (span_is_homogeneous(s, &c, active, n_active)) {
+            /* SOLUTION BEGIN transmittance
+               TODO (lecture: Beer-Lambert): a constant sigma_t over the span
+               adds sigma_t * span to tau (extinction_at gives sigma_t at a point).
+               STUB: (void)span; */
             tau = add(tau, scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), span));
+            /* SOLUTION END */
             if (roulette && !tau_survives_roulette(&tau, roulette)) return v3s(INFINITY);
             continue;
         }
         n = step_count(span, &step);
         for (j = 0; j < n; j++) {
             double dz = step_length(j, n, span, step);
+            /* SOLUTION BEGIN transmittance
+               TODO (lecture: the jittered quadrature): step j samples
+               z_j = a + j dt + xi dz_j and adds sigma_t(z_j) dz_j to tau.
+               STUB: (void)dz; (void)xi; */
             vr_vec3 x = ray_at(r, a + (double)j * step + xi * dz);
             tau = add(tau, scale(extinction_at(s, &c, active, n_active, x, NULL), dz));
+            /* SOLUTION END */
             work.shadow_steps++;
             if (roulette && !tau_survives_roulette(&tau, roulette)) return v3s(INFINITY);
         }
@@ -711,8 +750,15 @@ static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, dou
     work.shadow_rays++;
     if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) return v3s(0);
     if (s->march.ratio) return ratio_tracking(s, r, 0, dist, rnd);
+    /* SOLUTION BEGIN in_scattering
+       TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
+       towards the light by optical_depth() with shadow_step and one offset
+       xi per ray (0.5 with jitter off); pass rnd on for the roulette.
+       STUB: (void)xi;
+       STUB: return v3s(1); */
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
     return vexp(scale(optical_depth(s, r, 0, dist, s->march.shadow_step, xi, rnd), -1));
+    /* SOLUTION END */
 }
 
 /* ======================================================================
@@ -848,6 +894,14 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
     for (k = 0; k < n; k++)
         scatters |= d[k] > 0 && max3(s->media[s->objects[c->object[active[k]]].medium].sigma_s) > 0;
     if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
+    /* SOLUTION BEGIN in_scattering
+       TODO (lecture: in-scattering): S(x) = sum over lights of
+       [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
+       with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from shadow_transmittance()
+       (or cached_transmittance() when s->cache is set), f_p from phase_hg() or
+       phase_isotropic() (g = 0).
+       STUB: (void)i; (void)x; (void)w_camera; (void)rnd;
+       STUB: (void)phase_hg; (void)phase_isotropic; (void)cached_transmittance; */
     for (i = 0; i < s->n_lights; i++) {
         const vr_light *light = &s->lights[i];
         vr_vec3 to_light = sub(light->position, x);
@@ -869,6 +923,7 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
         }
         sum = add(sum, mul(sigma_s_fp, L_i));
     }
+    /* SOLUTION END */
     return sum;
 }
 
@@ -880,7 +935,14 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
    exceeds dz or 1 / sigma_t, so a dense medium cannot overshoot. */
 static double step_weight(double sigma_t, double dz)
 {
+    /* SOLUTION BEGIN emission
+       TODO (docs/theory.md, "The step weight"): the average transmittance
+       over the step times dz, (1 - exp(-sigma_t dz)) / sigma_t, and dz
+       where sigma_t = 0 (expm1 keeps it accurate for small sigma_t dz).
+       STUB: (void)sigma_t; (void)dz;
+       STUB: return 0; */
     return sigma_t > 0 ? -expm1(-sigma_t * dz) / sigma_t : dz;
+    /* SOLUTION END */
 }
 
 /* The terms of the simple volume integrator for one camera ray, the
@@ -926,13 +988,22 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
             vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, x, d);
             vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, rnd), emitted = v3s(0);
             vr_vec3 w = v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
+            /* SOLUTION BEGIN emission
+               TODO (lecture: emission): e(z_j) = sum over the active media of
+               d_k e_k (d[k] is medium k's density here), and L_e += T_j e(z_j) w_j.
+               STUB: (void)k; (void)emitted; */
             for (k = 0; k < n_active; k++) {
                 const vr_object *o = &s->objects[c.object[active[k]]];
                 emitted = add(emitted, scale(s->media[o->medium].emission, d[k]));
             }
             L_e = add(L_e, mul(T, mul(emitted, w)));
+            /* SOLUTION END */
             L_s = add(L_s, mul(T, mul(scattered, w)));
+            /* SOLUTION BEGIN transmittance
+               TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
+               STUB: (void)dz; */
             T = mul(T, vexp(scale(sigma_t, -dz)));
+            /* SOLUTION END */
             tau = add(tau, scale(sigma_t, dz));
             steps++;
             work.camera_steps++;

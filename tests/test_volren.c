@@ -1719,7 +1719,9 @@ static void signals_during_a_render_should_leave_the_old_image(void **state)
     unlink(scene); unlink(out);
 }
 
-int main(void)
+/* ./tests/test_volren [PATTERN]: all tests, or those whose name matches
+   the glob PATTERN (tests/assignment.sh runs one assignment's tests). */
+int main(int argc, char **argv)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(transmittance_should_match_beer_lambert_for_any_step),
@@ -1776,5 +1778,6 @@ int main(void)
         cmocka_unit_test(cli_should_exit_with_documented_codes),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
     };
+    if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, setup_tmpdir, teardown_tmpdir);
 }
