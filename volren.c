@@ -86,7 +86,12 @@ static vr_vec3 cross(vr_vec3 a, vr_vec3 b)
 {
     return v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
-static vr_vec3 vexp(vr_vec3 a) { return v3(exp(a.x), exp(a.y), exp(a.z)); }
+/* exp per channel; grey (equal) channels, the common case, take one exp */
+static vr_vec3 vexp(vr_vec3 a)
+{
+    if (a.x == a.y && a.y == a.z) return v3s(exp(a.x));
+    return v3(exp(a.x), exp(a.y), exp(a.z));
+}
 static double axis(vr_vec3 a, int i) { return i == 0 ? a.x : i == 1 ? a.y : a.z; }
 
 /* ======================================================================
@@ -298,14 +303,12 @@ static float fade(float t) { return t * t * t * (t * (t * 6 - 15) + 10); }
 static float lerpf(float a, float b, float t) { return a + t * (b - a); }
 static double lerp(double a, double b, double t) { return a + t * (b - a); }
 
-/* The lattice coordinate of floor(x), wrapped to 32 bits: the noise
-   repeats every 2^32 cells, which keeps huge coordinates defined. The
-   remainder c - 2^32 floor(c / 2^32) is exact in doubles, and branch-free. */
-static uint32_t lattice(double c)
-{
-    double wrapped = c - 4294967296.0 * floor(c * (1.0 / 4294967296.0));  /* in [0, 2^32) */
-    return (uint32_t)(int32_t)(wrapped - 2147483648.0) + 2147483648u;
-}
+/* Noise coordinates are wrapped to (-2^15, 2^15): the noise repeats every
+   2^15 units, and 2^15 times the highest octave's frequency (at most 2^15,
+   lanes included) stays within int32, so finding the lattice cell is a plain
+   conversion even for huge coordinates. Below 2^15 nothing changes. */
+#define NOISE_PERIOD 32768.0
+static double noise_wrap(double x) { return fabs(x) < NOISE_PERIOD ? x : fmod(x, NOISE_PERIOD); }
 
 /* Gradient noise in about [-1, 1], 0 at every lattice point: the gradients
    of the cell's 8 corners, dotted with the offsets from them, blended with
@@ -323,10 +326,10 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
     float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
     int a, l;
     for (a = 0; a < 3; a++) {
-        double pa = axis(p, a);
+        double pa = noise_wrap(axis(p, a));
         for (l = 0; l < NOISE_LANES; l++) {
             double x = pa * frequency[l], corner = floor(x);
-            cell[a][l] = lattice(corner);
+            cell[a][l] = (uint32_t)(int32_t)corner;
             offset[a][l] = (float)(x - corner);
         }
     }
@@ -354,16 +357,15 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
    [-1, 1]. Lanes past the last octave compute a value nobody adds. */
 static double fbm(vr_vec3 p, int octaves, uint32_t seed)
 {
-    double frequency[NOISE_LANES], sum = 0, norm = 0, amplitude = 1;
+    static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
+        1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
+    double sum = 0, norm = 0, amplitude = 1;
     uint32_t seeds[NOISE_LANES];
     float noise[NOISE_LANES];
     int k, l;
     for (k = 0; k < octaves; k += NOISE_LANES) {
-        for (l = 0; l < NOISE_LANES; l++) {
-            frequency[l] = (double)(1u << (k + l));
-            seeds[l] = seed + (uint32_t)(k + l);
-        }
-        gradient_noise_lanes(p, frequency, seeds, noise);
+        for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
+        gradient_noise_lanes(p, frequency + k, seeds, noise);
         for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) {
             sum += amplitude * noise[l];
             norm += amplitude;
@@ -987,7 +989,8 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
             vr_vec3 x = ray_at(r, a + (double)j * dt + xi * dz);
             vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, x, d);
             vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, rnd), emitted = v3s(0);
-            vr_vec3 w = v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
+            vr_vec3 w = sigma_t.x == sigma_t.y && sigma_t.y == sigma_t.z ? v3s(step_weight(sigma_t.x, dz))
+                      : v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
             /* SOLUTION BEGIN emission
                TODO (lecture: emission): e(z_j) = sum over the active media of
                d_k e_k (d[k] is medium k's density here), and L_e += T_j e(z_j) w_j.
