@@ -19,7 +19,7 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check
+.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links
 SHELL = /bin/bash
 
 all: volren
@@ -71,6 +71,8 @@ tests/fuzz_%: tests/fuzz_%.c volren.c volren.h | deps
 # 10 elsewhere). The example grids come first: scenes and references use them.
 test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tests/fuzz_grid
 	./tests/test_volren
+	@echo "== the links from docs/ to line ranges of volren.c are current"
+	tests/doc-links.sh
 	@echo "== every example of docs/scene-format.md renders"
 	bash tests/doc-examples.sh
 	@echo "== the suite again under ASan + UBSan"
@@ -79,6 +81,15 @@ test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tes
 	valgrind -q --error-exitcode=1 --leak-check=full ./volren -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
 	@$(MAKE) --no-print-directory assignment-check
 	@$(MAKE) --no-print-directory fuzz
+
+# The pictures of docs/theory.md from docs/images/src, and their captions'
+# numbers (about a minute on 2 cores).
+pictures: volren
+	tests/pictures.sh
+
+# Rewrites the line ranges of the links from docs/*.md to functions of volren.c.
+doc-links:
+	tests/doc-links.sh --fix
 
 # The student tree (docs/assignments.md): every SOLUTION region of volren.c
 # a stub, or only those named, as in `make assignment REGIONS="phase"`.
