@@ -1609,10 +1609,11 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
         if (v[k].seen && d->kind != VR_DENSITY_NOISE && !(d->kind == VR_DENSITY_PLUME && k != M_FADE) &&
             !(k == M_SCALE && d->kind == VR_DENSITY_GRID))
             return fail(p, "'%s' belongs to 'density noise'%s; add 'density noise' or remove it",
-                        medium_spec[k].name, k == M_FADE ? "" : " or 'density plume'");
+                        medium_spec[k].name, k == M_FADE ? "" : k == M_SCALE ? ", 'density plume' or 'density grid'"
+                                                                           : " or 'density plume'");
     if (v[M_SCALE].seen) d->scale = v[M_SCALE].num[0];
     if (v[M_OCTAVES].seen && !(v[M_OCTAVES].num[0] >= 1 && v[M_OCTAVES].num[0] <= VR_MAX_OCTAVES))
-        return fail(p, "noise 'octaves' must be from 1 to %d", VR_MAX_OCTAVES);
+        return fail(p, "%s 'octaves' must be from 1 to %d", v[M_DENSITY].word, VR_MAX_OCTAVES);
     if (v[M_OCTAVES].seen) d->octaves = (int)v[M_OCTAVES].num[0];  /* in range: the cast is exact */
     if (v[M_AMPLITUDE].seen) d->amplitude = v[M_AMPLITUDE].num[0];
     if (v[M_SEED].seen) {
@@ -1622,7 +1623,7 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     }
     if (v[M_FADE].seen && (st = on_off(p, "fade", v[M_FADE].word, &d->fade))) return st;
     if ((d->kind == VR_DENSITY_NOISE || d->kind == VR_DENSITY_PLUME) && !(d->scale > 0))
-        return fail(p, "noise 'scale' must be greater than 0 (cells per scene unit)");
+        return fail(p, "%s 'scale' must be greater than 0 (cells per scene unit)", v[M_DENSITY].word);
     if (d->kind == VR_DENSITY_GRID && d->scale < 0) return fail(p, "grid 'scale' must not be negative");
     if (d->amplitude < 0) return fail(p, "noise 'amplitude' must not be negative");
     if (d->kind == VR_DENSITY_GRID && (st = load_grid(p, v[M_DENSITY].file, d))) return st;  /* last: it allocates */
