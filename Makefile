@@ -19,7 +19,7 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links
+.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators
 SHELL = /bin/bash
 
 all: volren
@@ -81,6 +81,13 @@ test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tes
 	valgrind -q --error-exitcode=1 --leak-check=full ./volren -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
 	@$(MAKE) --no-print-directory assignment-check
 	@$(MAKE) --no-print-directory fuzz
+
+# Compares the shadow-ray estimators (march transmittance quadrature|ratio) on
+# tests/estimators.scene against a ratio-tracking reference; writes
+# docs/estimators.md and its plots. Needs gnuplot (apt-get install
+# gnuplot-nox; not installed by deps, which every build runs). About 3 minutes.
+estimators: volren
+	OPT='$(OPT)' tests/estimators.sh docs/estimators.md
 
 # The pictures of docs/theory.md from docs/images/src, and their captions'
 # numbers (about a minute on 2 cores).
