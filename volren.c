@@ -2459,9 +2459,42 @@ static vr_status write_heat_image(const char *path, int w, int h, const float *a
     return st;
 }
 
-/* volren diff A.exr B.exr [-o heat.png]: per channel, the RMSE of A
-   against B, that RMSE relative to B's mean, and the mean and max absolute
-   error; with -o, a false-colour image of where the error is. */
+/* The errors of channel c of A against the reference B (n RGB pixels):
+     rmse      sqrt(mean (A - B)^2)
+     rel_rmse  rmse / mean(B)
+     mean_abs  mean |A - B|,  max_abs  max |A - B|
+     rel_mse   mean (A - B)^2 / (B^2 + 0.01), the relative MSE of the
+               denoising literature (Rousselle et al. 2011): bright and dark
+               pixels count alike, 0.01 keeps black ones finite
+     bias      mean (A - B), signed: > 0 where A is too bright on average */
+typedef struct { double rmse, rel_rmse, mean_abs, max_abs, rel_mse, bias; } channel_errors;
+
+static channel_errors errors_of(const float *a, const float *b, size_t n, int c)
+{
+    channel_errors e = {0, 0, 0, 0, 0, 0};
+    double se = 0, mean = 0;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        double ref = b[3 * i + c], d = (double)a[3 * i + c] - ref;
+        se += d * d;
+        e.mean_abs += fabs(d);
+        e.max_abs = fmax(e.max_abs, fabs(d));
+        e.rel_mse += d * d / (ref * ref + 0.01);
+        e.bias += d;
+        mean += ref;
+    }
+    if (n == 0) return e;
+    e.rmse = sqrt(se / n);
+    mean /= n;
+    e.rel_rmse = mean > 0 ? e.rmse / mean : 0;
+    e.mean_abs /= n;
+    e.rel_mse /= n;
+    e.bias /= n;
+    return e;
+}
+
+/* volren diff A.exr B.exr [-o heat.png]: errors_of() per channel; with -o,
+   a false-colour image of where the error is. */
 static int diff_images(const char *a_path, const char *b_path, const char *heat_path)
 {
     float *a = NULL, *b = NULL;
@@ -2473,20 +2506,12 @@ static int diff_images(const char *a_path, const char *b_path, const char *heat_
     } else if (wa != wb || ha != hb) {
         fprintf(stderr, "volren diff: %s is %dx%d but %s is %dx%d\n", a_path, wa, ha, b_path, wb, hb);
     } else {
-        size_t i, n = (size_t)wa * ha;
-        printf("channel  rmse        rel_rmse    mean_abs    max_abs     (%s vs %s)\n", a_path, b_path);
+        printf("channel  rmse        rel_rmse    mean_abs    max_abs     rel_mse     bias        (%s vs %s)\n",
+               a_path, b_path);
         for (c = 0; c < 3; c++) {
-            double se = 0, abs_sum = 0, abs_max = 0, mean = 0;
-            for (i = 0; i < n; i++) {
-                double d = (double)a[3 * i + c] - b[3 * i + c];
-                se += d * d;
-                abs_sum += fabs(d);
-                abs_max = fmax(abs_max, fabs(d));
-                mean += b[3 * i + c];
-            }
-            mean /= n;
-            printf("%c        %-11.4g %-11.4g %-11.4g %-11.4g\n", "RGB"[c], sqrt(se / n),
-                   mean > 0 ? sqrt(se / n) / mean : 0, abs_sum / n, abs_max);
+            channel_errors e = errors_of(a, b, (size_t)wa * ha, c);
+            printf("%c        %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g\n", "RGB"[c], e.rmse, e.rel_rmse,
+                   e.mean_abs, e.max_abs, e.rel_mse, e.bias);
         }
         status = 0;
         if (heat_path) {

@@ -1319,6 +1319,24 @@ static int file_equals(const char *path, const char *text)
     return strcmp(buf, text) == 0;
 }
 
+static void diff_errors_should_match_hand_computed_values(void **state)
+{
+    /* two pixels; R: A = (1, 3) against B = (1, 1); G: A = (0.5, 0) against (1, 0); B: all black */
+    static const float a[] = {1, 0.5f, 0, 3, 0, 0}, b[] = {1, 1, 0, 1, 0, 0};
+    channel_errors r = errors_of(a, b, 2, 0), g = errors_of(a, b, 2, 1), k = errors_of(a, b, 2, 2);
+    (void)state;
+    assert_near(r.rmse, sqrt(2), 1e-12);
+    assert_near(r.rel_rmse, sqrt(2), 1e-12);     /* mean(B) = 1 */
+    assert_near(r.mean_abs, 1, 1e-12);
+    assert_near(r.max_abs, 2, 1e-12);
+    assert_near(r.rel_mse, 4 / 1.01 / 2, 1e-12); /* d^2 / (B^2 + 0.01), averaged */
+    assert_near(r.bias, 1, 1e-12);
+    assert_near(g.bias, -0.25, 1e-12);           /* signed: A is too dark */
+    assert_near(g.rel_rmse, sqrt(0.125) / 0.5, 1e-12);
+    assert_near(g.rel_mse, 0.25 / 1.01 / 2, 1e-12);
+    assert_true(k.rmse == 0 && k.rel_rmse == 0 && k.rel_mse == 0);  /* black against black: no NaN */
+}
+
 static void png_and_exr_should_read_back_equal(void **state)
 {
     const int w = 37, h = 21;  /* not a multiple of EXR's 16-line chunks */
@@ -1773,6 +1791,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(constant_grid_should_render_like_the_homogeneous_medium),
         cmocka_unit_test(baked_grid_should_render_like_its_procedural_density),
         cmocka_unit_test(aov_radiance_layers_should_add_up_to_the_beauty_image),
+        cmocka_unit_test(diff_errors_should_match_hand_computed_values),
         cmocka_unit_test(png_and_exr_should_read_back_equal),
         cmocka_unit_test(failed_writes_should_leave_no_file),
         cmocka_unit_test(cli_should_exit_with_documented_codes),
