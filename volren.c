@@ -1369,7 +1369,12 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
             if (a->kind == WORD) {
                 val[k].word = tok[i];
                 if (strcmp(a->name, "density") == 0 && strcmp(tok[i], "grid") == 0) {  /* the one two-word value */
+                    int named = 0, m;  /* the next word is an attribute, not a file */
+                    for (m = 0; i + 1 < ntok && m < nspec; m++) named |= strcmp(tok[i + 1], spec[m].name) == 0;
                     if (i + 1 >= ntok) return fail(p, "'density grid' needs a file name: 'density grid FILE.vol'");
+                    if (named)
+                        return fail(p, "'density grid' needs a file name before '%s': 'density grid FILE.vol' "
+                                       "(a file of that name: ./%s)", tok[i + 1], tok[i + 1]);
                     val[k].file = tok[++i];
                 }
             } else if ((code = parse_number(tok[i], &val[k].num[v])) != NUMBER_OK) {
@@ -1799,7 +1804,8 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
     }
     sample_steps = camera_steps * (1 + s->n_lights * shadow_steps);
     if (sample_steps > VR_MAX_SAMPLE_STEPS) {
-        p->line = first_line[K_MARCH];
+        for (i = 0; !first_line[K_MARCH] && i < s->n_objects && s->objects[i].medium < 0; i++) {}
+        p->line = first_line[K_MARCH] ? first_line[K_MARCH] : s->objects[i].line;  /* else the first medium's object */
         return fail(p, "one camera sample could take %.3g march steps (%.3g camera steps, each with "
                        "shadow rays of %.3g steps to %d light%s; at most %.0e): use a larger step or "
                        "shadow_step, or smaller media", sample_steps, camera_steps, shadow_steps,

@@ -997,6 +997,7 @@ static const bad_input bad_inputs[] = {
     {CAM "march step 0\n", 2, "greater than 0"},
     {CAM "march jitter maybe\n", 2, "'jitter' is 'on' or 'off'"},
     {CAM "march transmittance exact\n", 2, "'transmittance' is 'quadrature' or 'ratio'"},
+    {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid scale 2\n", 2, "needs a file name before 'scale'"},
     {CAM "march transmittance ratio\nmedium m sigma_a 1e6 1 1 sigma_s 0 0 0 density puff\n"
          "sphere center 0 0 0 radius 1 medium m\n", 2, "ratio tracking would take 2e+06 collisions"},
     {CAM "march light_cache 1\n", 2, "'light_cache' is 0 (off) or from 2 to 256"},
@@ -1011,6 +1012,8 @@ static const bad_input bad_inputs[] = {
     {CAM "march step 0.05\nmedium m sigma_a 1 1 1 sigma_s 1 1 1 density noise\n"
          "sphere center 0 0 0 radius 19999 medium m\nlight point position 1 3 0 intensity 5 5 5\n",
      2, "one camera sample could take 3.2e+11 march steps"},
+    {CAM "light point position 0 300 0 intensity 1 1 1\nmedium m sigma_a 1 1 1 sigma_s 1 1 1 density noise\n"
+         "sphere center 0 0 0 radius 200 medium m\n", 4, "one camera sample could take 3.2e+07 march steps"},
     {CAM "light spot position 0 0 0 intensity 1 1 1\n", 2, "point lights only"},
     {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 octaves 3\n", 2, "belongs to 'density noise'"},
     {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density noise octaves 0\n", 2, "'octaves' must be from 1"},
