@@ -75,6 +75,11 @@ tree() {
   rm -rf "$1" && mkdir -p "$1"
   git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$1"
   stub volren.c "$1/volren.c" "${2:-}"
+  { printf '> **A student tree**, made by `make assignment`: the SOLUTION regions of\n'
+    printf '> `volren.c` (%s) are stubs to write. docs/assignments.md says\n' "$(grep -o 'SOLUTION BEGIN [a-z_]* \*/' "$1/volren.c" | awk '!s[$3]++ { printf "%s%s", n++ ? ", " : "", $3 }')"
+    printf '> what to write, which tests check it, and what to hand in.\n\n'
+    cat README.md; } > "$1/README.md"
+  (cd "$1" && tests/doc-links.sh --fix >/dev/null)  # the docs' links, to the stubbed file's lines
 }
 
 # regions: the names of volren.c's regions, once each, in order
