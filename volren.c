@@ -2354,9 +2354,12 @@ static const char usage_text[] =
     "  medium fog sigma_a 0.1 0.1 0.1 sigma_s 0.9 0.9 0.9 g 0.3\n"
     "  box min -4 -1 -4 max 4 0 4 material floor\n"
     "  sphere center 0 1 0 radius 1 medium fog\n"
+    "and, optionally, how rays are marched (the defaults, and what to try):\n"
+    "  march step 0.05 shadow_step 0.1      # jitter off | light_cache 64 | transmittance ratio\n"
     "\n"
     "Exit status: 0 ok, 1 I/O or render failure, 2 bad usage or scene.\n"
-    "Docs: README.md, docs/scene-format.md (every keyword), docs/theory.md (the physics).\n";
+    "Docs: README.md, docs/scene-format.md (every keyword), docs/theory.md (the physics),\n"
+    "docs/assignments.md (make assignment: the student tree).\n";
 
 typedef struct {
     struct timespec start, last;  /* render start, last bar drawn */
