@@ -86,10 +86,11 @@ static vr_vec3 cross(vr_vec3 a, vr_vec3 b)
 {
     return v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
-/* exp per channel; grey (equal) channels, the common case, take one exp */
+/* equal channels: grey media, the common case, need one exp, not three */
+static int grey(vr_vec3 a) { return a.x == a.y && a.y == a.z; }
 static vr_vec3 vexp(vr_vec3 a)
 {
-    if (a.x == a.y && a.y == a.z) return v3s(exp(a.x));
+    if (grey(a)) return v3s(exp(a.x));
     return v3(exp(a.x), exp(a.y), exp(a.z));
 }
 static double axis(vr_vec3 a, int i) { return i == 0 ? a.x : i == 1 ? a.y : a.z; }
@@ -636,9 +637,9 @@ static int survives_roulette(vr_vec3 *T, rng *rnd)
 /* The same on an optical depth, T = exp(-tau): T / q is tau + log q. */
 static int tau_survives_roulette(vr_vec3 *tau, rng *rnd)
 {
-    double q;
-    if (min3(*tau) <= -log(RR_THRESHOLD)) return 1;  /* q >= 1, without an exp per step */
-    q = exp(-min3(*tau)) / RR_THRESHOLD;
+    double least = min3(*tau), q;
+    if (least <= -log(RR_THRESHOLD)) return 1;  /* q >= 1, without an exp per step */
+    q = exp(-least) / RR_THRESHOLD;
     if (q >= 1) return 1;
     if (rng_uniform(rnd) >= q) return 0;
     *tau = add(*tau, v3s(log(q)));
@@ -692,17 +693,19 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
     return tau;
 }
 
-/* The majorant of a span: sigma_bar = sum over its media of the density
-   bound times the largest extinction coefficient, so sigma_bar >= every
-   channel of sigma_t(x) there. */
+/* A medium's majorant: its density bound times its largest extinction
+   coefficient, so sigma_bar >= every channel of its sigma_t(x). */
+static double medium_majorant(const vr_medium *m)
+{
+    return m->density.bound * max3(add(m->sigma_a, m->sigma_s));
+}
+
+/* The majorant of a span: the sum of its media's majorants. */
 static double span_majorant(const vr_scene *s, const crossing *c, const int *active, int n)
 {
     double sigma_bar = 0;
     int k;
-    for (k = 0; k < n; k++) {
-        const vr_medium *m = &s->media[s->objects[c->object[active[k]]].medium];
-        sigma_bar += m->density.bound * max3(add(m->sigma_a, m->sigma_s));
-    }
+    for (k = 0; k < n; k++) sigma_bar += medium_majorant(&s->media[s->objects[c->object[active[k]]].medium]);
     return sigma_bar;
 }
 
@@ -989,8 +992,8 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
             vr_vec3 x = ray_at(r, a + (double)j * dt + xi * dz);
             vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, x, d);
             vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, rnd), emitted = v3s(0);
-            vr_vec3 w = sigma_t.x == sigma_t.y && sigma_t.y == sigma_t.z ? v3s(step_weight(sigma_t.x, dz))
-                      : v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
+            vr_vec3 w = grey(sigma_t) ? v3s(step_weight(sigma_t.x, dz))
+                                      : v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
             /* SOLUTION BEGIN emission
                TODO (lecture: emission): e(z_j) = sum over the active media of
                d_k e_k (d[k] is medium k's density here), and L_e += T_j e(z_j) w_j.
@@ -1330,6 +1333,15 @@ static int is_word(const char *tok)
 
 /* Reads "name value..." pairs from tok[first..ntok) against the specs of
    statement stmt. On success val[i] holds what was given for spec[i]. */
+/* The index of the attribute named word in spec, or -1. */
+static int attr_index(const attr_spec *spec, int nspec, const char *word)
+{
+    int k;
+    for (k = 0; k < nspec; k++)
+        if (strcmp(word, spec[k].name) == 0) return k;
+    return -1;
+}
+
 static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first, int ntok,
                              const attr_spec *spec, int nspec, attr_value *val)
 {
@@ -1343,10 +1355,10 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
         val[k].word = val[k].file = NULL;
     }
     while (i < ntok) {
-        const attr_spec *a = NULL;
+        const attr_spec *a;
         double number;
-        for (k = 0; k < nspec; k++)
-            if (strcmp(tok[i], spec[k].name) == 0) { a = &spec[k]; break; }
+        k = attr_index(spec, nspec, tok[i]);
+        a = k >= 0 ? &spec[k] : NULL;
         if (!a && last && parse_number(tok[i], &number) == NUMBER_OK)
             return fail(p, "extra value '%s': '%s' takes %s", tok[i], last->name, last->hint);
         if (!a) {
@@ -1369,10 +1381,8 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
             if (a->kind == WORD) {
                 val[k].word = tok[i];
                 if (strcmp(a->name, "density") == 0 && strcmp(tok[i], "grid") == 0) {  /* the one two-word value */
-                    int named = 0, m;  /* the next word is an attribute, not a file */
-                    for (m = 0; i + 1 < ntok && m < nspec; m++) named |= strcmp(tok[i + 1], spec[m].name) == 0;
                     if (i + 1 >= ntok) return fail(p, "'density grid' needs a file name: 'density grid FILE.vol'");
-                    if (named)
+                    if (attr_index(spec, nspec, tok[i + 1]) >= 0)  /* the next word is an attribute, not a file */
                         return fail(p, "'density grid' needs a file name before '%s': 'density grid FILE.vol' "
                                        "(a file of that name: ./%s)", tok[i + 1], tok[i + 1]);
                     val[k].file = tok[++i];
@@ -1771,10 +1781,8 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
         /* shadow rays march only varying densities (span_is_homogeneous) */
         camera_steps += across / s->march.step;
         if (s->media[o->medium].density.kind != VR_DENSITY_CONSTANT) {
-            const vr_medium *m = &s->media[o->medium];
             /* ratio tracking: about sigma_bar L tentative collisions, like steps of 1 / sigma_bar */
-            double shadow_step = !s->march.ratio ? s->march.shadow_step
-                                                 : 1 / (m->density.bound * max3(add(m->sigma_a, m->sigma_s)));
+            double shadow_step = !s->march.ratio ? s->march.shadow_step : 1 / medium_majorant(&s->media[o->medium]);
             if (s->march.ratio && across / shadow_step > VR_MAX_STEPS) {
                 p->line = first_line[K_MARCH];
                 return fail(p, "ratio tracking would take %.3g collisions through the %s on line %d "
