@@ -6,15 +6,8 @@ out=${1:-docs/performance.md}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
-# stat NAME LINE: the value after NAME in a "stats:" line of volren --stats
-stat() { awk -v k="$1" '{ for (i = 1; i < NF; i++) if ($i == k) print $(i + 1) }' <<<"$2"; }
+. tests/bench-lib.sh  # stat, calc, with_march
 render() { ./volren -q --stats "$@"; }
-calc() { awk "BEGIN { print $* }"; }
-# a copy of a scene with extra march settings appended to its march line;
-# a relative grid file, found next to the scene, becomes an absolute path
-with_march() {
-  sed -e "s/^march .*/& $2/" -e "s|density grid \([^/ ][^ ]*\)|density grid $PWD/$(dirname "$1")/\1|" "$1" > "$3"
-}
 
 {
 echo "# volren: performance"

@@ -32,13 +32,9 @@ start=$SECONDS
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
-# stat NAME LINE: the value after NAME in a "stats:" line of volren --stats
-stat() { awk -v k="$1" '{ for (i = 1; i < NF; i++) if ($i == k) print $(i + 1) }' <<<"$2"; }
-calc() { awk "BEGIN { print $* }"; }
+. tests/bench-lib.sh  # stat, calc, with_march
 # diffcol N A B: column N of the R row of `volren diff A B` (2 rmse, 3 rel_rmse, 4 mean_abs)
 diffcol() { "$vr" diff "$2" "$3" > "$tmp/diff"; awk -v c="$1" 'NR == 2 { print $c }' "$tmp/diff"; }
-# a copy of the scene with extra march settings appended to its march line
-with_march() { sed "s/^march .*/& $1/" "$scene" > "$2"; }
 # the estimators, by key: ratio, or q followed by the shadow_step
 march_of() { case $1 in ratio) echo "transmittance ratio" ;; q*) echo "shadow_step ${1#q}" ;; esac; }
 label_of() { case $1 in ratio) echo "ratio tracking" ;; q*) echo "quadrature, shadow_step ${1#q}" ;; esac; }
@@ -55,7 +51,7 @@ pixels=$(awk '$1 == "image" { print $2 * $3 }' "$scene")
 TIMEFORMAT='%3U %3S'
 measure() {
   local key=$1 spp=$2 seed=$3 s cpu rmse rel mean
-  [ -f "$tmp/$key.scene" ] || with_march "$(march_of "$key")" "$tmp/$key.scene"
+  [ -f "$tmp/$key.scene" ] || with_march "$scene" "$(march_of "$key")" "$tmp/$key.scene"
   { time "$vr" -q --stats --spp "$spp" --seed "$seed" -o "$tmp/$key-$spp.exr" "$tmp/$key.scene" > "$tmp/stats" 2>&3; } 3>&2 2> "$tmp/time"
   s=$(cat "$tmp/stats")
   cpu=$(awk '{ print $1 + $2 }' "$tmp/time")
@@ -69,7 +65,7 @@ measure() {
 }
 
 echo "tests/estimators.sh: the reference (ratio tracking, $ref_spp spp)" >&2
-with_march "transmittance ratio" "$tmp/ref.scene"
+with_march "$scene" "transmittance ratio" "$tmp/ref.scene"
 measure ref "$ref_spp" "$ref_seed"
 ref_mean=$(diffcol 4 "$tmp/ref-$ref_spp.exr" "$tmp/black.exr")
 echo "tests/estimators.sh: error versus time, and bias versus step" >&2
@@ -386,7 +382,7 @@ done
 } > "$tmp/table.md"
 
 # a preview of the scene for the page
-with_march "shadow_step $fine" "$tmp/preview.scene"
+with_march "$scene" "shadow_step $fine" "$tmp/preview.scene"
 "$vr" -q --spp 64 --width 96 -o "$images/estimators-scene.png" "$tmp/preview.scene"
 
 # keep the hand-written part of docs/estimators.md (below the marker)

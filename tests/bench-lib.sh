@@ -1,0 +1,13 @@
+# Helpers shared by tests/bench.sh and tests/estimators.sh (sourced, not run).
+
+# stat NAME LINE: the value after NAME in a "stats:" line of volren --stats
+stat() { awk -v k="$1" '{ for (i = 1; i < NF; i++) if ($i == k) print $(i + 1) }' <<<"$2"; }
+# calc EXPR: an awk expression's value
+calc() { awk "BEGIN { print $* }"; }
+# with_march SCENE SETTINGS OUT: a copy of SCENE with SETTINGS appended to its
+# march line; a relative grid file, found next to the scene, becomes absolute
+with_march() {
+  local dir
+  dir=$(cd "$(dirname "$1")" && pwd)
+  sed -e "s/^march .*/& $2/" -e "s|density grid \([^/ ][^ ]*\)|density grid $dir/\1|" "$1" > "$3"
+}
