@@ -52,9 +52,9 @@
    lands on a light finite (scene units). */
 #define LIGHT_MIN_DISTANCE 1e-4
 
-/* Russian roulette starts once a march's transmittance max(T) falls below
-   this: the light still to come is at most 1% of what it would be
-   unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
+/* Russian roulette starts once a march's weight in the pixel, w max(T),
+   falls below this: the light still to come is at most 1% of what it would
+   be unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
 #define RR_THRESHOLD 0.01
 
 /* Two vectors whose normalized cross product is shorter than this are
@@ -621,27 +621,47 @@ static int span_is_homogeneous(const vr_scene *s, const crossing *c, const int *
     return 1;
 }
 
-/* Russian roulette on a march whose transmittance is T: below
-   RR_THRESHOLD it goes on with probability q = max(T) / RR_THRESHOLD, with
-   T divided by q, else it stops (returns 0). E[result] = q (T / q) = T, so
-   the march's expected value, and with it the quadrature, is unchanged. */
-static int survives_roulette(vr_vec3 *T, rng *rnd)
+/* Russian roulette for a march (NULL: none). The light a march finds
+   reaches the camera times w T: T its own transmittance so far, w the
+   transmittance in front of it, 1 for a camera ray and the camera ray's T
+   at the step for a shadow ray, so a shadow ray from deep in a medium
+   plays early: its light counts little (path throughput roulette). */
+typedef struct {
+    rng   *rnd;
+    double w;         /* in (0, 1] */
+    double tau_free;  /* log(w / RR_THRESHOLD): below this optical depth, no roulette */
+} roulette;
+
+static roulette roulette_of(rng *rnd, double w)
 {
-    double q = max3(*T) / RR_THRESHOLD;
+    roulette rr;
+    rr.rnd = rnd;
+    rr.w = w;
+    rr.tau_free = log(w / RR_THRESHOLD);
+    return rr;
+}
+
+/* Below w max(T) = RR_THRESHOLD the march goes on with probability
+   q = w max(T) / RR_THRESHOLD, with T divided by q, else it stops (returns
+   0). E[result] = q (T / q) = T, so the march's expected value, and with it
+   the quadrature, is unchanged. */
+static int survives_roulette(vr_vec3 *T, const roulette *rr)
+{
+    double q = rr->w * max3(*T) / RR_THRESHOLD;
     if (q >= 1) return 1;
-    if (rng_uniform(rnd) >= q) return 0;
+    if (rng_uniform(rr->rnd) >= q) return 0;
     *T = scale(*T, 1 / q);
     return 1;
 }
 
 /* The same on an optical depth, T = exp(-tau): T / q is tau + log q. */
-static int tau_survives_roulette(vr_vec3 *tau, rng *rnd)
+static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
 {
     double least = min3(*tau), q;
-    if (least <= -log(RR_THRESHOLD)) return 1;  /* q >= 1, without an exp per step */
-    q = exp(-least) / RR_THRESHOLD;
+    if (least <= rr->tau_free) return 1;  /* q >= 1, without an exp per step */
+    q = rr->w * exp(-least) / RR_THRESHOLD;
     if (q >= 1) return 1;
-    if (rng_uniform(rnd) >= q) return 0;
+    if (rng_uniform(rr->rnd) >= q) return 0;
     *tau = add(*tau, v3s(log(q)));
     return 1;
 }
@@ -649,10 +669,10 @@ static int tau_survives_roulette(vr_vec3 *tau, rng *rnd)
 /* Optical depth tau = integral_{t_min}^{t_max} sigma_t(s) ds along r, ray
    marched with step dt and offset xi; T = exp(-tau) (Beer-Lambert).
    docs/theory.md, "Attenuation". Surfaces are not considered here. With
-   roulette (NULL for the plain march), a march whose T becomes negligible
-   may stop early with tau = infinity (survives_roulette). */
+   roulette (NULL for the plain march), a march whose light becomes
+   negligible may stop early with tau = infinity (tau_survives_roulette). */
 static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_max,
-                             double dt, double xi, rng *roulette)
+                             double dt, double xi, const roulette *rr)
 {
     crossing c;
     int active[VR_MAX_OBJECTS];
@@ -673,7 +693,7 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
                STUB: (void)span; */
             tau = add(tau, scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), span));
             /* SOLUTION END */
-            if (roulette && !tau_survives_roulette(&tau, roulette)) return v3s(INFINITY);
+            if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
             continue;
         }
         n = step_count(span, &step);
@@ -687,7 +707,7 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
             tau = add(tau, scale(extinction_at(s, &c, active, n_active, x, NULL), dz));
             /* SOLUTION END */
             work.shadow_steps++;
-            if (roulette && !tau_survives_roulette(&tau, roulette)) return v3s(INFINITY);
+            if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
         }
     }
     return tau;
@@ -716,8 +736,8 @@ static double span_majorant(const vr_scene *s, const crossing *c, const int *act
    a null collision with probability 1 - sigma_t(x) / sigma_bar, and T is
    the product of those probabilities:  E[T_est] = exp(-tau) exactly.
    docs/theory.md, "Ratio tracking". Constant spans take exp(-sigma_t L);
-   roulette as in the march. */
-static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_max, rng *rnd)
+   roulette as in the march (rr->rnd also draws the free paths). */
+static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_max, const roulette *rr)
 {
     crossing c;
     int active[VR_MAX_OBJECTS];
@@ -731,38 +751,42 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
         if (span_is_homogeneous(s, &c, active, n_active)) {
             T = mul(T, vexp(scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), a - end)));
         } else if ((sigma_bar = span_majorant(s, &c, active, n_active)) > 0) {
-            for (t = a - log(1 - rng_uniform(rnd)) / sigma_bar; t < end; t -= log(1 - rng_uniform(rnd)) / sigma_bar) {
+            for (t = a - log(1 - rng_uniform(rr->rnd)) / sigma_bar; t < end; t -= log(1 - rng_uniform(rr->rnd)) / sigma_bar) {
                 vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, ray_at(r, t), NULL);
                 T = mul(T, sub(v3s(1), scale(sigma_t, 1 / sigma_bar)));
                 work.shadow_steps++;
-                if (!survives_roulette(&T, rnd)) return v3s(0);
+                if (!survives_roulette(&T, rr)) return v3s(0);
             }
         }
-        if (!survives_roulette(&T, rnd)) return v3s(0);
+        if (!survives_roulette(&T, rr)) return v3s(0);
     }
     return T;
 }
 
 /* T_shadow from x to a light at distance dist along unit direction w:
    0 behind an opaque surface, else exp(-tau) marched with shadow_step
-   (march transmittance quadrature, the default) or ratio tracking. */
-static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist, rng *rnd)
+   (march transmittance quadrature, the default) or ratio tracking.
+   T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
+   up to x, the weight of the shadow ray's light, for the roulette. */
+static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist,
+                                    double T_camera, rng *rnd)
 {
+    roulette rr = roulette_of(rnd, T_camera);
     ray r;
     double xi;
     r.origin = x;
     r.dir = w;
     work.shadow_rays++;
     if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) return v3s(0);
-    if (s->march.ratio) return ratio_tracking(s, r, 0, dist, rnd);
+    if (s->march.ratio) return ratio_tracking(s, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
        TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
        towards the light by optical_depth() with shadow_step and one offset
-       xi per ray (0.5 with jitter off); pass rnd on for the roulette.
+       xi per ray (0.5 with jitter off); pass &rr on for the roulette.
        STUB: (void)xi;
        STUB: return v3s(1); */
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
-    return vexp(scale(optical_depth(s, r, 0, dist, s->march.shadow_step, xi, rnd), -1));
+    return vexp(scale(optical_depth(s, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
     /* SOLUTION END */
 }
 
@@ -890,9 +914,10 @@ static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
 
 /* Light from point lights scattered at x towards the camera, per unit
    length (the lecture's sigma_s L_s):
-     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2 */
+     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2
+   T_camera is the camera ray's transmittance up to x (for the roulette). */
 static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *active, int n,
-                             const double *d, vr_vec3 x, vr_vec3 w_camera, rng *rnd)
+                             const double *d, vr_vec3 x, vr_vec3 w_camera, double T_camera, rng *rnd)
 {
     vr_vec3 sum = v3s(0);
     int i, k, scatters = 0;
@@ -903,9 +928,9 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
        TODO (lecture: in-scattering): S(x) = sum over lights of
        [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
        with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from shadow_transmittance()
-       (or cached_transmittance() when s->cache is set), f_p from phase_hg() or
-       phase_isotropic() (g = 0).
-       STUB: (void)i; (void)x; (void)w_camera; (void)rnd;
+       (pass it T_camera and rnd; or cached_transmittance() when s->cache is set),
+       f_p from phase_hg() or phase_isotropic() (g = 0).
+       STUB: (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
        STUB: (void)phase_hg; (void)phase_isotropic; (void)cached_transmittance; */
     for (i = 0; i < s->n_lights; i++) {
         const vr_light *light = &s->lights[i];
@@ -919,7 +944,7 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
         if (s->cache)  /* x lies in the first active medium's box: its grid covers x */
             L_i = mul(L_i, cached_transmittance(&s->cache->grid[c->object[active[0]] * s->cache->n_lights + i], x));
         else
-            L_i = mul(L_i, shadow_transmittance(s, x, w_light, dist, rnd));
+            L_i = mul(L_i, shadow_transmittance(s, x, w_light, dist, T_camera, rnd));
         if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
         for (k = 0; k < n; k++) {
             const vr_medium *m = &s->media[s->objects[c->object[active[k]]].medium];
@@ -977,6 +1002,7 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
     double steps = 0;
     double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
+    roulette rr = roulette_of(rnd, 1);
     int b, k;
     find_media(s, r, t_min, t_max, &c);
     for (b = 0; b + 1 < c.n_breaks; b++) {
@@ -991,7 +1017,7 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
             double dz = step_length(j, n, span, dt);
             vr_vec3 x = ray_at(r, a + (double)j * dt + xi * dz);
             vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, x, d);
-            vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, rnd), emitted = v3s(0);
+            vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, max3(T), rnd), emitted = v3s(0);
             vr_vec3 w = grey(sigma_t) ? v3s(step_weight(sigma_t.x, dz))
                                       : v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
             /* SOLUTION BEGIN emission
@@ -1013,7 +1039,7 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
             tau = add(tau, scale(sigma_t, dz));
             steps++;
             work.camera_steps++;
-            if (!survives_roulette(&T, rnd)) {
+            if (!survives_roulette(&T, &rr)) {
                 T = v3s(0);  /* nothing behind can be seen */
                 goto done;
             }
@@ -1029,8 +1055,9 @@ done:
 }
 
 /* Lambertian surface lit by the point lights:
-     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow */
-static vr_vec3 shade_surface(const vr_scene *s, const hit *h, rng *rnd)
+     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow
+   T_camera: the camera ray's transmittance to the surface (for the roulette). */
+static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, rng *rnd)
 {
     const vr_material *mat = &s->materials[s->objects[h->object].material];
     vr_vec3 sum = v3s(0);
@@ -1045,7 +1072,7 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, rng *rnd)
         if (cos_theta <= 0) continue;  /* the light is behind the surface */
         r = fmax(dist, LIGHT_MIN_DISTANCE);
         sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
-                           shadow_transmittance(s, h->point, w_light, dist, rnd)));
+                           shadow_transmittance(s, h->point, w_light, dist, T_camera, rnd)));
     }
     return scale(mul(mat->albedo, sum), 1.0 / PI);
 }
@@ -1060,7 +1087,7 @@ static vr_vec3 radiance_terms(const vr_scene *s, ray r, rng *rnd, ray_terms *t)
     vr_vec3 L = march_camera_ray(s, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
     if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
-    if (on_surface) t->surface = mul(t->T_view, shade_surface(s, &h, rnd));
+    if (on_surface) t->surface = mul(t->T_view, shade_surface(s, &h, max3(t->T_view), rnd));
     else t->background = mul(t->T_view, s->background);
     return add(L, add(t->surface, t->background));
 }

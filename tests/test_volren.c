@@ -230,7 +230,8 @@ static void ratio_mean(const vr_scene *s, ray r, double t1, int n, uint64_t seed
     int k;
     for (k = 0; k < n; k++) {
         rng rnd = rng_for_pixel(seed, (uint64_t)k);
-        vr_vec3 T = ratio_tracking(s, r, 0, t1, &rnd);
+        roulette rr = roulette_of(&rnd, 1);
+        vr_vec3 T = ratio_tracking(s, r, 0, t1, &rr);
         sum = add(sum, T);
         sum2 = add(sum2, mul(T, T));
     }
@@ -430,13 +431,13 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
     double d[1] = {1};
     (void)state;
     /* the floor below the blocker is dark; a point beside it is lit */
-    assert_rgb_near(shade_surface(s, &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, &rnd), v3s(0), 0);
-    assert_true(shade_surface(s, &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, &rnd).x > 0);
+    assert_rgb_near(shade_surface(s, &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
+    assert_true(shade_surface(s, &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     /* in-scattering at a point whose light is blocked is 0 */
     find_media(s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, &c);
     assert_int_equal(c.n, 1);
-    assert_rgb_near(in_scattering(s, &c, active, 1, d, v3(0, 0.5, 0), v3(0, 1, 0), &rnd), v3s(0), 0);
-    assert_true(in_scattering(s, &c, active, 1, d, v3(0.5, 1.5, 0), v3(0, 1, 0), &rnd).x > 0);
+    assert_rgb_near(in_scattering(s, &c, active, 1, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
+    assert_true(in_scattering(s, &c, active, 1, d, v3(0.5, 1.5, 0), v3(0, 1, 0), 1, &rnd).x > 0);
     vr_scene_free(s);
 }
 
@@ -498,27 +499,33 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
 
 static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **state)
 {
-    /* through a puff of sigma_t 6 (tau = 6.4), sample positions fixed */
+    /* through a puff of sigma_t 6 (tau = 6.4), sample positions fixed; a
+       shadow ray whose camera ray has T_camera = 0.05 left plays from
+       T < 0.01 / 0.05 on: shorter, and unbiased all the same */
     vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nmarch shadow_step 0.05 jitter off\n"
                            "medium m sigma_a 3 3 3 sigma_s 3 3 3 density puff\n"
                            "sphere center 0 0 0 radius 1 medium m\n");
     const int N = 100000;
+    const double T_camera[2] = {1, 0.05}, max_steps[2] = {32, 20};  /* of 40; about 30 and 19 */
     ray r = ray_of(-1.5, 0, 0, 1, 0, 0);
-    double plain = exp(-optical_depth(s, r, 0, 4.5, 0.05, 0.5, NULL).x), sum = 0, sum2 = 0, mean, se;
-    uint64_t steps_before = work.shadow_steps;
-    int k;
+    double plain = exp(-optical_depth(s, r, 0, 4.5, 0.05, 0.5, NULL).x);
+    int i, k;
     (void)state;
-    for (k = 0; k < N; k++) {
-        rng rnd = rng_for_pixel(12, (uint64_t)k);
-        double T = shadow_transmittance(s, r.origin, r.dir, 4.5, &rnd).x;
-        sum += T;
-        sum2 += T * T;
+    for (i = 0; i < 2; i++) {
+        uint64_t steps_before = work.shadow_steps;
+        double sum = 0, sum2 = 0, mean, se;
+        for (k = 0; k < N; k++) {
+            rng rnd = rng_for_pixel(12, (uint64_t)k);
+            double T = shadow_transmittance(s, r.origin, r.dir, 4.5, T_camera[i], &rnd).x;
+            sum += T;
+            sum2 += T * T;
+        }
+        mean = sum / N;
+        se = sqrt((sum2 / N - mean * mean) / (N - 1));
+        assert_true(se > 0);  /* the roulette did play */
+        assert_near(mean, plain, 5 * se);
+        assert_true((double)(work.shadow_steps - steps_before) / N < max_steps[i]);
     }
-    mean = sum / N;
-    se = sqrt((sum2 / N - mean * mean) / (N - 1));
-    assert_true(se > 0);  /* the roulette did play */
-    assert_near(mean, plain, 5 * se);
-    assert_true((double)(work.shadow_steps - steps_before) / N < 40);  /* of 40 */
     vr_scene_free(s);
 }
 
@@ -550,7 +557,7 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
                 vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), v3(i / 31.0, j / 31.0, k / 31.0)));
                 rng rnd = rng_for_pixel(0, 0);
                 vr_vec3 T = shadow_transmittance(s, x, normalize(sub(s->lights[0].position, x)),
-                                                 length(sub(s->lights[0].position, x)), &rnd);
+                                                 length(sub(s->lights[0].position, x)), 1, &rnd);
                 assert_rgb_near(cached_transmittance(g, x), T, 1e-6);  /* jitter off: xi = 0.5 too */
                 shadowed += T.x == 0;
             }
@@ -1571,14 +1578,15 @@ static void constant_grid_should_render_like_the_homogeneous_medium(void **state
     snprintf(density, sizeof density, "density grid %s", path);
     grid = lit_sphere(density);
     homogeneous = lit_sphere("density constant");
-    grid->spp = homogeneous->spp = 64;
+    /* With the light cache the shadow rays draw no random numbers (the
+       grid's nodes are marched, the homogeneous ones take sigma_t L), so
+       both renders draw the same ones and only rounding tells them apart. */
+    grid->march.light_cache = homogeneous->march.light_cache = 16;
     a = render_with(grid, 0, 3);
     b = render_with(homogeneous, 0, 3);
     error = relative_rmse(a, b, (size_t)24 * 18 * 3);
     unlink(path);
-    /* the same seed, but not the same random numbers: the grid's shadow rays
-       are marched, so Russian roulette plays at other places; equal within noise */
-    if (!(error < 0.01)) fail_msg("relative RMSE %g", error);
+    if (!(error < 1e-5)) fail_msg("relative RMSE %g", error);
     free(a); free(b);
     vr_scene_free(grid); vr_scene_free(homogeneous);
 }
