@@ -286,16 +286,26 @@ static uint32_t hash_xyz(uint32_t hxy, uint32_t z)
     return h ^ (h >> 16);
 }
 
+/* x with its sign bit flipped where sign has bit 31 set: -x or x, no branch. */
+static float flip_sign(float x, uint32_t sign)
+{
+    uint32_t bits;
+    memcpy(&bits, &x, sizeof bits);
+    bits ^= sign & 0x80000000u;
+    memcpy(&x, &bits, sizeof x);
+    return x;
+}
+
 /* Dot product of the offset (x, y, z) from a lattice point with one of the
-   12 cube-edge gradients that the hash picks (Perlin's improved noise),
-     g = h mod 12:  (+-x +-y) for g < 4,  (+-x +-z) for g < 8,  else (+-y +-z),
-   with bit 0 of g the first sign and bit 1 the second. Selections, not a
-   table: they stay in SIMD registers (see gradient_noise_lanes). */
+   12 cube-edge gradients (Perlin's improved noise), all equally likely:
+   the hash's third, h < 2^32/3, < 2^32 2/3 or above, picks the two axes,
+     (+-x +-y),  (+-x +-z)  or  (+-y +-z),
+   and its bits 0 and 1 the two signs. Comparisons and bit flips, not a
+   table or a modulo: they stay in SIMD registers (see gradient_noise_lanes). */
 static float gradient_dot(uint32_t h, float x, float y, float z)
 {
-    uint32_t g = h % 12;
-    float u = g < 8 ? x : y, v = g < 4 ? y : z;
-    return (g & 1 ? -u : u) + (g & 2 ? -v : v);
+    float u = h < 0xaaaaaaabu ? x : y, v = h < 0x55555556u ? y : z;
+    return flip_sign(u, h << 31) + flip_sign(v, h << 30);
 }
 
 /* Quintic fade 6t^5 - 15t^4 + 10t^3: zero first and second derivative at
@@ -360,19 +370,16 @@ static double fbm(vr_vec3 p, int octaves, uint32_t seed)
 {
     static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
         1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
-    double sum = 0, norm = 0, amplitude = 1;
+    double sum = 0, amplitude = 1;
     uint32_t seeds[NOISE_LANES];
     float noise[NOISE_LANES];
     int k, l;
     for (k = 0; k < octaves; k += NOISE_LANES) {
         for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
         gradient_noise_lanes(p, frequency + k, seeds, noise);
-        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) {
-            sum += amplitude * noise[l];
-            norm += amplitude;
-        }
+        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
     }
-    return sum / norm;
+    return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
 }
 
 /* A rising plume in the object's box, in coordinates u = p / h (h = half

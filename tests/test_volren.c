@@ -812,6 +812,32 @@ static void noise_density_should_be_smooth_nonnegative_and_seeded(void **state)
     vr_scene_free(s);
 }
 
+static void noise_should_be_isotropic(void **state)
+{
+    /* The gradient picks its two axes by the hash's third, each pair
+       (x, y), (x, z), (y, z) a third of the time, so every axis carries a
+       gradient component two thirds of the time and the noise varies as
+       much along x as along y and z: the mean squared slope along each
+       axis agrees within 3% (the standard error is about 0.5%). */
+    const int N = 100000;
+    const double h = 1e-3;
+    double slope2[3] = {0, 0, 0}, mean;
+    rng rnd = rng_for_pixel(8, 8);
+    int i, a;
+    (void)state;
+    for (i = 0; i < N; i++) {
+        vr_vec3 x = v3(60 * rng_uniform(&rnd), 60 * rng_uniform(&rnd), 60 * rng_uniform(&rnd));
+        double f = fbm(x, 1, 3);
+        for (a = 0; a < 3; a++) {
+            vr_vec3 e = v3(a == 0 ? h : 0, a == 1 ? h : 0, a == 2 ? h : 0);
+            double slope = (fbm(add(x, e), 1, 3) - f) / h;
+            slope2[a] += slope * slope / N;
+        }
+    }
+    mean = (slope2[0] + slope2[1] + slope2[2]) / 3;
+    for (a = 0; a < 3; a++) assert_near(slope2[a] / mean, 1, 0.03);
+}
+
 /* ----------------------------------------------------------------------
    >>camera and render loop
    ---------------------------------------------------------------------- */
@@ -1786,6 +1812,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(camera_rays_should_follow_the_documented_convention),
         cmocka_unit_test(thread_count_should_not_change_the_image),
         cmocka_unit_test(seed_should_select_the_noise),
+        cmocka_unit_test(noise_should_be_isotropic),
         cmocka_unit_test(render_should_stop_when_cancelled),
         cmocka_unit_test(extreme_but_legal_scenes_should_render_finite_images),
         cmocka_unit_test(every_scene_should_parse),
