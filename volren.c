@@ -80,8 +80,12 @@ static vr_vec3 scale(vr_vec3 a, double s) { return v3(a.x * s, a.y * s, a.z * s)
 static double dot(vr_vec3 a, vr_vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 static double length(vr_vec3 a) { return sqrt(dot(a, a)); }
 static vr_vec3 normalize(vr_vec3 a) { return scale(a, 1.0 / length(a)); }
-static double max3(vr_vec3 a) { return fmax(a.x, fmax(a.y, a.z)); }
-static double min3(vr_vec3 a) { return fmin(a.x, fmin(a.y, a.z)); }
+/* Comparisons, not fmax/fmin: those are library calls without
+   -ffast-math, and these run at every march step (no NaN gets here). */
+static double max2(double a, double b) { return a > b ? a : b; }
+static double min2(double a, double b) { return a < b ? a : b; }
+static double max3(vr_vec3 a) { return max2(a.x, max2(a.y, a.z)); }
+static double min3(vr_vec3 a) { return min2(a.x, min2(a.y, a.z)); }
 static vr_vec3 cross(vr_vec3 a, vr_vec3 b)
 {
     return v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
@@ -666,10 +670,9 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
 {
     double least = min3(*tau), q;
     if (least <= rr->tau_free) return 1;  /* q >= 1, without an exp per step */
-    q = rr->w * exp(-least) / RR_THRESHOLD;
-    if (q >= 1) return 1;
+    q = exp(rr->tau_free - least);        /* w exp(-least) / RR_THRESHOLD */
     if (rng_uniform(rr->rnd) >= q) return 0;
-    *tau = add(*tau, v3s(log(q)));
+    *tau = add(*tau, v3s(rr->tau_free - least));  /* + log q */
     return 1;
 }
 
@@ -946,7 +949,7 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
         vr_vec3 w_light, L_i, sigma_s_fp = v3s(0);
         if (dist == 0) continue;  /* no direction to a light exactly here */
         w_light = scale(to_light, 1.0 / dist);
-        r2 = fmax(dist, LIGHT_MIN_DISTANCE) * fmax(dist, LIGHT_MIN_DISTANCE);
+        r2 = max2(dist, LIGHT_MIN_DISTANCE) * max2(dist, LIGHT_MIN_DISTANCE);
         L_i = scale(light->intensity, 1.0 / r2);
         if (s->cache)  /* x lies in the first active medium's box: its grid covers x */
             L_i = mul(L_i, cached_transmittance(&s->cache->grid[c->object[active[0]] * s->cache->n_lights + i], x));
@@ -1077,7 +1080,7 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, r
         w_light = scale(to_light, 1.0 / dist);
         cos_theta = dot(h->normal, w_light);
         if (cos_theta <= 0) continue;  /* the light is behind the surface */
-        r = fmax(dist, LIGHT_MIN_DISTANCE);
+        r = max2(dist, LIGHT_MIN_DISTANCE);
         sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
                            shadow_transmittance(s, h->point, w_light, dist, T_camera, rnd)));
     }
