@@ -817,6 +817,7 @@ static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, dou
 
 typedef struct {
     vr_vec3 lo, hi;  /* the box the nodes span, scene units */
+    vr_vec3 cells;   /* cells per scene unit along each axis, (res - 1) / (hi - lo) */
     int     res;     /* nodes per axis, corners included; 0 = no grid */
     float  *node;    /* res^3 nodes of 4 floats (tau R, G, B, then V), x fastest */
 } cache_grid;
@@ -842,6 +843,16 @@ static vr_vec3 node_optical_depth(const vr_scene *s, vr_vec3 x, vr_vec3 light, d
     return optical_depth(s, r, 0, dist, s->march.shadow_step, 0.5, NULL);
 }
 
+/* Camera steps lie inside the object, and a step reads the 8 nodes of its
+   cell, all within one cell diagonal of it: no step reads a node farther
+   than the sphere's radius plus a diagonal from its centre, so those are
+   not marched (in the smoke benchmark, 40% of them). INFINITY for a box,
+   which needs them all. */
+static double node_reach(const vr_object *o, int res)
+{
+    return o->shape == VR_SPHERE ? o->radius + length(sub(o->max, o->min)) / (res - 1) : INFINITY;
+}
+
 static void cache_free(struct vr_cache *cache, int n_objects)
 {
     int i;
@@ -865,9 +876,11 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
         if (s->objects[i].medium < 0) continue;
         for (l = 0; l < s->n_lights; l++) {
             cache_grid *g = &cache->grid[i * s->n_lights + l];
+            double reach = node_reach(&s->objects[i], res);
             long k;
             g->lo = s->objects[i].min;
             g->hi = s->objects[i].max;
+            g->cells = v3((res - 1) / (g->hi.x - g->lo.x), (res - 1) / (g->hi.y - g->lo.y), (res - 1) / (g->hi.z - g->lo.z));
             g->res = res;
             g->node = malloc(nodes * 4 * sizeof *g->node);
             if (!g->node) goto fail;
@@ -875,8 +888,10 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
             for (k = 0; k < (long)nodes; k++) {
                 vr_vec3 f = v3((double)(k % res), (double)(k / res % res), (double)(k / res / res));
                 vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / (res - 1))));
-                double visible;
-                vr_vec3 tau = node_optical_depth(s, x, s->lights[l].position, &visible);
+                double visible = 0;
+                vr_vec3 tau = v3s(0);
+                if (length(sub(x, s->objects[i].center)) <= reach)
+                    tau = node_optical_depth(s, x, s->lights[l].position, &visible);
                 g->node[4 * k] = (float)tau.x;
                 g->node[4 * k + 1] = (float)tau.y;
                 g->node[4 * k + 2] = (float)tau.z;
@@ -891,27 +906,35 @@ fail:
 }
 
 /* T_shadow at x = V exp(-tau), both interpolated trilinearly from the grid
-   (x is clamped to the box). */
+   (x is clamped to the box): lerps along x, then y, then z, of the 4 floats
+   of a node at once. */
 static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
 {
-    double u[3], visible = 0;
-    int i0[3], a, k;
-    vr_vec3 tau = v3s(0);
+    const float *corner[8];
+    float u[3], c[4][4];
+    size_t base, step[3];
+    int a, i, k;
+    step[0] = 4;
+    step[1] = 4 * (size_t)g->res;
+    step[2] = step[1] * (size_t)g->res;
+    base = 0;
     for (a = 0; a < 3; a++) {
-        double f = (axis(x, a) - axis(g->lo, a)) / (axis(g->hi, a) - axis(g->lo, a)) * (g->res - 1);
+        double f = (axis(x, a) - axis(g->lo, a)) * axis(g->cells, a);
+        int cell;
         f = f < 0 ? 0 : f > g->res - 1 ? g->res - 1 : f;
-        i0[a] = f >= g->res - 1 ? g->res - 2 : (int)f;
-        u[a] = f - i0[a];
+        cell = f >= g->res - 1 ? g->res - 2 : (int)f;
+        u[a] = (float)(f - cell);
+        base += (size_t)cell * step[a];
     }
-    for (k = 0; k < 8; k++) {  /* the 8 nodes around x, each weighted by its opposite volume */
-        int dx = k & 1, dy = (k >> 1) & 1, dz = k >> 2;
-        double w = (dx ? u[0] : 1 - u[0]) * (dy ? u[1] : 1 - u[1]) * (dz ? u[2] : 1 - u[2]);
-        size_t n = ((size_t)(i0[2] + dz) * g->res + (size_t)(i0[1] + dy)) * g->res + (size_t)(i0[0] + dx);
-        const float *node = g->node + 4 * n;
-        tau = add(tau, scale(v3(node[0], node[1], node[2]), w));
-        visible += w * node[3];
+    for (k = 0; k < 8; k++)  /* corner k is +1 along axis a where bit a of k is set */
+        corner[k] = g->node + base + (k & 1 ? step[0] : 0) + (k & 2 ? step[1] : 0) + (k & 4 ? step[2] : 0);
+    for (k = 0; k < 4; k++)  /* along x: c[k] between corners 2k and 2k + 1 */
+        for (i = 0; i < 4; i++) c[k][i] = lerpf(corner[2 * k][i], corner[2 * k + 1][i], u[0]);
+    for (i = 0; i < 4; i++) {  /* along y, then z */
+        float y0 = lerpf(c[0][i], c[1][i], u[1]), y1 = lerpf(c[2][i], c[3][i], u[1]);
+        c[0][i] = lerpf(y0, y1, u[2]);
     }
-    return scale(vexp(scale(tau, -1)), visible);
+    return scale(vexp(v3(-c[0][0], -c[0][1], -c[0][2])), c[0][3]);
 }
 
 /* ======================================================================

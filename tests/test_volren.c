@@ -548,7 +548,7 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
     vr_scene *s = scene_of(cache_scene);
     struct vr_cache *cache = cache_build(s, 2);
     const cache_grid *g = &cache->grid[0];
-    int i, j, k, res = g->res, shadowed = 0;
+    int i, j, k, res = g->res, shadowed = 0, skipped = 0;
     (void)state;
     assert_int_equal(res, 32);
     for (k = 0; k < res; k += 7)
@@ -558,10 +558,15 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
                 rng rnd = rng_for_pixel(0, 0);
                 vr_vec3 T = shadow_transmittance(s, x, normalize(sub(s->lights[0].position, x)),
                                                  length(sub(s->lights[0].position, x)), 1, &rnd);
+                if (length(x) > 1 + sqrt(12) / 31) {  /* no step reads it (node_reach) */
+                    skipped++;
+                    continue;
+                }
                 assert_rgb_near(cached_transmittance(g, x), T, 1e-6);  /* jitter off: xi = 0.5 too */
                 shadowed += T.x == 0;
             }
     assert_true(shadowed > 0);  /* the ball's shadow is in the grid */
+    assert_true(skipped > 0);   /* and some of the box's corners were skipped */
     cache_free(cache, s->n_objects);
     vr_scene_free(s);
 }
@@ -570,26 +575,28 @@ static void cached_transmittance_should_interpolate_trilinearly(void **state)
 {
     /* a grid holding tau = 0.1 + 0.2 x + 0.3 y + 0.15 z and the visibility
        V = x / 3 returns V exp(-tau) everywhere inside, and the nearest face's
-       values outside */
+       values outside; its cells are 1, 2 and 0.5 units long along x, y, z */
     cache_grid g;
     float node[4 * 4 * 4 * 4];
     int n;
     rng rnd = rng_for_pixel(4, 4);
     (void)state;
     g.lo = v3(0, 0, 2);
-    g.hi = v3(3, 3, 5);
+    g.hi = v3(3, 6, 3.5);
+    g.cells = v3(1, 0.5, 2);
     g.res = 4;
     g.node = node;
     for (n = 0; n < 64; n++) {
-        vr_vec3 x = add(g.lo, v3(n % 4, n / 4 % 4, n / 16));  /* nodes 1 unit apart */
+        vr_vec3 x = add(g.lo, v3(n % 4, 2 * (n / 4 % 4), 0.5 * (n / 16)));
         node[4 * n] = node[4 * n + 1] = node[4 * n + 2] = (float)(0.1 + 0.2 * x.x + 0.3 * x.y + 0.15 * x.z);
         node[4 * n + 3] = (float)(x.x / 3);
     }
     for (n = 0; n < 1000; n++) {
-        vr_vec3 x = add(g.lo, v3(3 * rng_uniform(&rnd), 3 * rng_uniform(&rnd), 3 * rng_uniform(&rnd)));
+        vr_vec3 x = add(g.lo, v3(3 * rng_uniform(&rnd), 6 * rng_uniform(&rnd), 1.5 * rng_uniform(&rnd)));
         assert_near(cached_transmittance(&g, x).y, x.x / 3 * exp(-(0.1 + 0.2 * x.x + 0.3 * x.y + 0.15 * x.z)), 1e-6);
     }
     assert_near(cached_transmittance(&g, v3(9, 1, 3)).x, exp(-(0.1 + 0.2 * 3 + 0.3 * 1 + 0.15 * 3)), 1e-6);
+    assert_near(cached_transmittance(&g, v3(1, -4, 9)).x, exp(-(0.1 + 0.2 * 1 + 0.15 * 3.5)) / 3, 1e-6);
 }
 
 static void light_cache_image_should_match_brute_force_within_one_percent(void **state)
