@@ -658,8 +658,9 @@ static roulette roulette_of(rng *rnd, double w)
    the quadrature, is unchanged. */
 static int survives_roulette(vr_vec3 *T, const roulette *rr)
 {
-    double q = rr->w * max3(*T) / RR_THRESHOLD;
-    if (q >= 1) return 1;
+    double weight = rr->w * max3(*T), q;
+    if (weight >= RR_THRESHOLD) return 1;  /* q >= 1: no division at every step */
+    q = weight / RR_THRESHOLD;
     if (rng_uniform(rr->rnd) >= q) return 0;
     *T = scale(*T, 1 / q);
     return 1;
@@ -906,12 +907,12 @@ fail:
 }
 
 /* T_shadow at x = V exp(-tau), both interpolated trilinearly from the grid
-   (x is clamped to the box): lerps along x, then y, then z, of the 4 floats
-   of a node at once. */
+   (x is clamped to the box): for each of a node's 4 floats, 4 lerps along
+   x, 2 along y and 1 along z. */
 static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
 {
     const float *corner[8];
-    float u[3], c[4][4];
+    float u[3], c[4];
     size_t base, step[3];
     int a, i, k;
     step[0] = 4;
@@ -928,13 +929,12 @@ static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
     }
     for (k = 0; k < 8; k++)  /* corner k is +1 along axis a where bit a of k is set */
         corner[k] = g->node + base + (k & 1 ? step[0] : 0) + (k & 2 ? step[1] : 0) + (k & 4 ? step[2] : 0);
-    for (k = 0; k < 4; k++)  /* along x: c[k] between corners 2k and 2k + 1 */
-        for (i = 0; i < 4; i++) c[k][i] = lerpf(corner[2 * k][i], corner[2 * k + 1][i], u[0]);
-    for (i = 0; i < 4; i++) {  /* along y, then z */
-        float y0 = lerpf(c[0][i], c[1][i], u[1]), y1 = lerpf(c[2][i], c[3][i], u[1]);
-        c[0][i] = lerpf(y0, y1, u[2]);
+    for (i = 0; i < 4; i++) {  /* each of the 4 floats: along x, then y, then z */
+        float y0z0 = lerpf(corner[0][i], corner[1][i], u[0]), y1z0 = lerpf(corner[2][i], corner[3][i], u[0]);
+        float y0z1 = lerpf(corner[4][i], corner[5][i], u[0]), y1z1 = lerpf(corner[6][i], corner[7][i], u[0]);
+        c[i] = lerpf(lerpf(y0z0, y1z0, u[1]), lerpf(y0z1, y1z1, u[1]), u[2]);
     }
-    return scale(vexp(v3(-c[0][0], -c[0][1], -c[0][2])), c[0][3]);
+    return scale(vexp(v3(-c[0], -c[1], -c[2])), c[3]);
 }
 
 /* ======================================================================
