@@ -136,7 +136,8 @@ references: volren scenes
 	  ./volren -q --width $(REF_WIDTH) --spp $(REF_SPP) --seed 977 -o tests/reference/$$n.exr $$s || exit 1; done
 
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
-# writes the tables to docs/performance.md. About 14 minutes on 2 cores.
+# writes the tables to docs/performance.md and the README's pictures to
+# docs/images. About 15 minutes on 2 cores.
 bench: volren scenes tests/bench_lookup
 	OPT='$(OPT)' tests/bench.sh docs/performance.md
 

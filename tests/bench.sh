@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# make bench: renders the fixed benchmark scenes in tests/bench and writes
-# docs/performance.md (also printed). Usage: tests/bench.sh [OUTPUT.md]
+# make bench: renders the fixed benchmark scenes in tests/bench and every
+# example scene, writes docs/performance.md (also printed) and the example
+# pictures docs/images/SCENE.png of README.md. Usage: tests/bench.sh [OUTPUT.md]
 set -euo pipefail
 out=${1:-docs/performance.md}
 tmp=$(mktemp -d)
@@ -32,23 +33,35 @@ for s in tests/bench/*.scene; do
     "$(stat lookups_per_sample "$two")" "$(stat lookups_per_second "$two")" "$(stat camera_steps_per_sample "$two")"
 done
 echo
-echo "## The light cache (\`march light_cache 64\`), 2 threads; brute force from the table above"
+echo "## The light cache, 2 threads; brute force from the table above"
 echo
-echo "| scene | brute force (s) | cache (s) | lookups/sample | relative RMSE vs brute force, 4 spp | same, converged (32 px wide, 1024 spp) | brute force vs brute force, converged |"
-echo "|---|---|---|---|---|---|---|"
-for s in tests/bench/*.scene; do
-  n=$(basename "$s" .scene)
-  with_march "$s" "light_cache 64" "$tmp/$n-cache.scene"
+echo "Each image's Monte Carlo noise is in its difference from another, so the"
+echo "last column takes it out: with D the relative RMSE of two converged renders"
+echo "(32 px wide, 1024 spp; cb: cache against brute force, cc and bb: each"
+echo "against itself with another seed), the cache's own error is"
+echo "b = sqrt(D_cb^2 - D_cc^2 / 2 - D_bb^2 / 2) (0 where noise hides it)."
+echo
+echo "| scene | light_cache | brute force (s) | cache (s) | lookups/sample | relative RMSE vs brute force, 4 spp | D_cb | D_cc | D_bb | cache's own error b |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
+rmse() { ./volren diff "$1" "$2" | awk 'NR == 2 { print $3 }'; }
+for run in fog:64 plume:64 smoke:64 smoke:96; do
+  n=${run%:*} res=${run#*:} s=tests/bench/${run%:*}.scene
+  with_march "$s" "light_cache $res" "$tmp/$n-cache.scene"
   c=$(render -o "$tmp/$n-cache.exr" "$tmp/$n-cache.scene")
-  noisy=$(./volren diff "$tmp/$n-cache.exr" "$tmp/$n-2.exr" | awk 'NR == 2 { print $3 }')
+  noisy=$(rmse "$tmp/$n-cache.exr" "$tmp/$n-2.exr")
   render --width 32 --spp 1024 -o "$tmp/$n-cb.exr" "$tmp/$n-cache.scene" >/dev/null
-  render --width 32 --spp 1024 -o "$tmp/$n-bb.exr" "$s" >/dev/null
-  render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-bb2.exr" "$s" >/dev/null
-  conv=$(./volren diff "$tmp/$n-cb.exr" "$tmp/$n-bb.exr" | awk 'NR == 2 { print $3 }')
-  floor=$(./volren diff "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr" | awk 'NR == 2 { print $3 }')
-  printf '| %s | %.2f | %.2f | %.1f | %.2f%% | %.2f%% | %.2f%% |\n' "$n" "$(cat "$tmp/$n-brute.seconds")" \
-    "$(stat seconds "$c")" "$(stat lookups_per_sample "$c")" "$(calc "$noisy * 100")" \
-    "$(calc "$conv * 100")" "$(calc "$floor * 100")"
+  render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-cb2.exr" "$tmp/$n-cache.scene" >/dev/null
+  if [ ! -e "$tmp/$n-bb2.exr" ]; then
+    render --width 32 --spp 1024 -o "$tmp/$n-bb.exr" "$s" >/dev/null
+    render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-bb2.exr" "$s" >/dev/null
+  fi
+  cb=$(rmse "$tmp/$n-cb.exr" "$tmp/$n-bb.exr")
+  cc=$(rmse "$tmp/$n-cb2.exr" "$tmp/$n-cb.exr")
+  bb=$(rmse "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr")
+  printf '| %s | %s | %.2f | %.2f | %.1f | %.2f%% | %.2f%% | %.2f%% | %.2f%% | %.2f%% |\n' "$n" "$res" \
+    "$(cat "$tmp/$n-brute.seconds")" "$(stat seconds "$c")" "$(stat lookups_per_sample "$c")" \
+    "$(calc "$noisy * 100")" "$(calc "$cb * 100")" "$(calc "$cc * 100")" "$(calc "$bb * 100")" \
+    "$(calc "100 * sqrt(($cb)^2 - ($cc)^2 / 2 - ($bb)^2 / 2 > 0 ? ($cb)^2 - ($cc)^2 / 2 - ($bb)^2 / 2 : 0)")"
 done
 echo
 echo "## Render time against 1/step (noise smoke, 64 px wide, 4 spp, shadow_step = 2 step)"
@@ -77,8 +90,8 @@ echo "## The example scenes (scenes/), at their own settings, 2 threads"
 echo
 echo "| scene | image | spp | seconds | samples/s |"
 echo "|---|---|---|---|---|"
-for s in scenes/*.scene; do
-  r=$(render -o "$tmp/x.png" "$s")
+for s in scenes/*.scene; do  # the pictures of README.md, rendered again
+  r=$(render -o "docs/images/$(basename "$s" .scene).png" "$s")
   size=$(awk '$1 == "image" { print $2 "x" $3 }' "$s"); spp=$(awk '$1 == "spp" { print $2 }' "$s")
   printf '| %s | %s | %s | %.2f | %.3g |\n' "$(basename "$s" .scene)" "$size" "$spp" "$(stat seconds "$r")" \
     "$(calc "$(stat samples "$r") / $(stat seconds "$r")")"
