@@ -1115,7 +1115,7 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, r
      L = L_media + T_view * (L_surface or background) */
 static vr_vec3 radiance_terms(const vr_scene *s, ray r, rng *rnd, ray_terms *t)
 {
-    hit h;
+    hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
     int on_surface = nearest_surface(s, r, HIT_EPSILON, INFINITY, &h);
     vr_vec3 L = march_camera_ray(s, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
