@@ -36,10 +36,13 @@ echo
 echo "## The light cache, 2 threads; brute force from the table above"
 echo
 echo "Each image's Monte Carlo noise is in its difference from another, so the"
-echo "last column takes it out: with D the relative RMSE of two converged renders"
-echo "(32 px wide, 1024 spp; cb: cache against brute force, cc and bb: each"
-echo "against itself with another seed), the cache's own error is"
-echo "b = sqrt(D_cb^2 - D_cc^2 / 2 - D_bb^2 / 2) (0 where noise hides it)."
+echo "last column takes it out. D is the relative RMSE of two converged renders"
+echo "(32 px wide, 1024 spp) with other seeds, so that their noise is independent:"
+echo "cb the cache against brute force (the mean square of seeds 0 vs 1 and 1 vs"
+echo "0), cc and bb each against itself. The cache's own error is then"
+echo "b = sqrt(D_cb^2 - D_cc^2 / 2 - D_bb^2 / 2), 0 where noise hides it. (The"
+echo "D^2 of 32x32 pixels scatter by about 15%: b near 1% is good to about"
+echo "+-0.2%, and a 0 means below about 0.5%.)"
 echo
 echo "| scene | light_cache | brute force (s) | cache (s) | lookups/sample | relative RMSE vs brute force, 4 spp | D_cb | D_cc | D_bb | cache's own error b |"
 echo "|---|---|---|---|---|---|---|---|---|---|"
@@ -55,7 +58,7 @@ for run in fog:64 plume:64 smoke:64 smoke:96; do
     render --width 32 --spp 1024 -o "$tmp/$n-bb.exr" "$s" >/dev/null
     render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-bb2.exr" "$s" >/dev/null
   fi
-  cb=$(rmse "$tmp/$n-cb.exr" "$tmp/$n-bb.exr")
+  cb=$(calc "sqrt(($(rmse "$tmp/$n-cb.exr" "$tmp/$n-bb2.exr"))^2 / 2 + ($(rmse "$tmp/$n-cb2.exr" "$tmp/$n-bb.exr"))^2 / 2)")
   cc=$(rmse "$tmp/$n-cb2.exr" "$tmp/$n-cb.exr")
   bb=$(rmse "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr")
   printf '| %s | %s | %.2f | %.2f | %.1f | %.2f%% | %.2f%% | %.2f%% | %.2f%% | %.2f%% |\n' "$n" "$res" \
