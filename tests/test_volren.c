@@ -221,16 +221,18 @@ static void quadrature_transmittance_bias_should_shrink_with_the_step(void **sta
 }
 
 /* The mean and standard error of n ratio-tracking estimates of T along r
-   over [0, t1], per channel. */
+   over [0, t1], per channel, for a shadow ray whose camera ray has T_camera
+   left (its roulette's weight). */
 static vr_vec3 vsqrt(vr_vec3 a) { return v3(sqrt(a.x), sqrt(a.y), sqrt(a.z)); }
 
-static void ratio_mean(const vr_scene *s, ray r, double t1, int n, uint64_t seed, vr_vec3 *mean, vr_vec3 *se)
+static void ratio_mean(const vr_scene *s, ray r, double t1, int n, uint64_t seed, double T_camera,
+                       vr_vec3 *mean, vr_vec3 *se)
 {
     vr_vec3 sum = v3s(0), sum2 = v3s(0);
     int k;
     for (k = 0; k < n; k++) {
         rng rnd = rng_for_pixel(seed, (uint64_t)k);
-        roulette rr = roulette_of(&rnd, 1);
+        roulette rr = roulette_of(&rnd, T_camera);
         vr_vec3 T = ratio_tracking(s, r, 0, t1, &rr);
         sum = add(sum, T);
         sum2 = add(sum2, mul(T, T));
@@ -252,9 +254,10 @@ static void ratio_tracking_should_be_unbiased(void **state)
     double h = sqrt(1 - 0.3 * 0.3), chord = 16 * pow(h, 5) / 15, quadrature = 0;
     vr_vec3 exact = exp_neg(scale(v3(1, 2, 3), chord)), mean, se, T_noise;
     ray r = ray_of(-2, 0.3, 0, 1, 0, 0), through_noise = ray_of(-2, 0.2, 5, 1, 0, 0.1);
+    uint64_t steps_before, steps_low;
     int k;
     (void)state;
-    ratio_mean(s, r, 4, N, 21, &mean, &se);
+    ratio_mean(s, r, 4, N, 21, 1, &mean, &se);
     assert_near(mean.x, exact.x, 4.5 * se.x);
     assert_near(mean.y, exact.y, 4.5 * se.y);
     assert_near(mean.z, exact.z, 4.5 * se.z);
@@ -266,9 +269,18 @@ static void ratio_tracking_should_be_unbiased(void **state)
     assert_true(quadrature - exact.z > 4.5 * se.z);
     /* noise: against a fine midpoint march, whose tau is exact to ~1e-8 */
     T_noise = exp_neg(optical_depth(s, through_noise, 0, 4, 1e-4, 0.5, NULL));
-    ratio_mean(s, through_noise, 4, N, 22, &mean, &se);
+    ratio_mean(s, through_noise, 4, N, 22, 1, &mean, &se);
     assert_true(T_noise.x > 0.05 && T_noise.x < 0.9);
     assert_near(mean.x, T_noise.x, 4.5 * se.x);
+    /* and with T_camera = 0.02 the roulette plays from T < 0.5 on: fewer
+       lookups, the same mean */
+    steps_before = work.shadow_steps;
+    ratio_mean(s, through_noise, 4, N, 23, 0.02, &mean, &se);
+    assert_near(mean.x, T_noise.x, 4.5 * se.x);
+    steps_low = work.shadow_steps - steps_before;
+    steps_before = work.shadow_steps;
+    ratio_mean(s, through_noise, 4, N, 23, 1, &mean, &se);
+    assert_true(steps_low < 0.85 * (double)(work.shadow_steps - steps_before));  /* about 0.74 */
     vr_scene_free(s);
 }
 
