@@ -1391,8 +1391,6 @@ static int is_word(const char *tok)
     return (isalpha((unsigned char)tok[0]) || tok[0] == '_') && end == tok;
 }
 
-/* Reads "name value..." pairs from tok[first..ntok) against the specs of
-   statement stmt. On success val[i] holds what was given for spec[i]. */
 /* The index of the attribute named word in spec, or -1. */
 static int attr_index(const attr_spec *spec, int nspec, const char *word)
 {
@@ -1402,6 +1400,8 @@ static int attr_index(const attr_spec *spec, int nspec, const char *word)
     return -1;
 }
 
+/* Reads "name value..." pairs from tok[first..ntok) against the specs of
+   statement stmt. On success val[i] holds what was given for spec[i]. */
 static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first, int ntok,
                              const attr_spec *spec, int nspec, attr_value *val)
 {
