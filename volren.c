@@ -574,11 +574,14 @@ static void find_media(const vr_scene *s, ray r, double t_min, double t_max, cro
     }
 }
 
-/* Which of the crossed media cover the span around t; returns their count
-   and writes their indices into c->object (positions) into active. */
-static int active_media(const crossing *c, double t, int *active)
+/* Which of the crossed media cover span b, from breaks[b] to breaks[b + 1]
+   (tested at its middle); returns their count, 0 for an empty span, and
+   writes their indices into c->object (positions) into active. */
+static int active_media(const crossing *c, int b, int *active)
 {
+    double a = c->breaks[b], span = c->breaks[b + 1] - a, t = a + 0.5 * span;
     int k, n = 0;
+    if (!(span > 0)) return 0;
     for (k = 0; k < c->n; k++)
         if (c->t0[k] <= t && t <= c->t1[k]) active[n++] = k;
     return n;
@@ -692,10 +695,8 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
     find_media(s, r, t_min, t_max, &c);
     for (b = 0; b + 1 < c.n_breaks; b++) {
         double a = c.breaks[b], span = c.breaks[b + 1] - a, step = dt;
-        int n_active;
+        int n_active = active_media(&c, b, active);
         long j, n;
-        if (!(span > 0)) continue;
-        n_active = active_media(&c, a + 0.5 * span, active);
         if (n_active == 0) continue;
         if (span_is_homogeneous(s, &c, active, n_active)) {
             /* SOLUTION BEGIN transmittance
@@ -757,8 +758,8 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
     find_media(s, r, t_min, t_max, &c);
     for (b = 0; b + 1 < c.n_breaks; b++) {
         double a = c.breaks[b], end = c.breaks[b + 1], sigma_bar, t;
-        int n_active;
-        if (!(end > a) || !(n_active = active_media(&c, 0.5 * (a + end), active))) continue;
+        int n_active = active_media(&c, b, active);
+        if (n_active == 0) continue;
         if (span_is_homogeneous(s, &c, active, n_active)) {
             T = mul(T, vexp(scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), a - end)));
         } else if ((sigma_bar = span_majorant(s, &c, active, n_active)) > 0) {
@@ -1040,10 +1041,8 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
     find_media(s, r, t_min, t_max, &c);
     for (b = 0; b + 1 < c.n_breaks; b++) {
         double a = c.breaks[b], span = c.breaks[b + 1] - a, dt = s->march.step;
-        int n_active;
+        int n_active = active_media(&c, b, active);
         long j, n;
-        if (!(span > 0)) continue;
-        n_active = active_media(&c, a + 0.5 * span, active);
         if (n_active == 0) continue;
         n = step_count(span, &dt);
         for (j = 0; j < n; j++) {
