@@ -300,16 +300,19 @@ static float flip_sign(float x, uint32_t sign)
     return x;
 }
 
-/* Dot product of the offset (x, y, z) from a lattice point with one of the
-   12 cube-edge gradients (Perlin's improved noise), all equally likely:
-   the hash's third, h < 2^32/3, < 2^32 2/3 or above, picks the two axes,
-     (+-x +-y),  (+-x +-z)  or  (+-y +-z),
+/* The gradient g at a lattice point of hash h: one of the 12 cube-edge
+   vectors of Perlin's improved noise, (+-1, +-1, 0) and its permutations,
+   all equally likely: the hash's third, h < 2^32/3, < 2^32 2/3 or above,
+   picks the two non-zero axes,
+     (+-1, +-1, 0),  (+-1, 0, +-1)  or  (0, +-1, +-1),
    and its bits 0 and 1 the two signs. Comparisons and bit flips, not a
    table or a modulo: they stay in SIMD registers (see gradient_noise_lanes). */
-static float gradient_dot(uint32_t h, float x, float y, float z)
+static void gradient_of(uint32_t h, float *gx, float *gy, float *gz)
 {
-    float u = h < 0xaaaaaaabu ? x : y, v = h < 0x55555556u ? y : z;
-    return flip_sign(u, h << 31) + flip_sign(v, h << 30);
+    float first = flip_sign(1, h << 31), second = flip_sign(1, h << 30);
+    *gx = h < 0xaaaaaaabu ? first : 0;
+    *gy = h < 0x55555556u ? second : h < 0xaaaaaaabu ? 0 : first;
+    *gz = h < 0x55555556u ? 0 : second;
 }
 
 /* Quintic fade 6t^5 - 15t^4 + 10t^3: zero first and second derivative at
@@ -330,16 +333,34 @@ static double noise_wrap(double x) { return fabs(x) < NOISE_PERIOD ? x : fmod(x,
    the fade weights (trilinear interpolation).
    fBm's octaves are independent noises, so they are computed side by side,
    NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
-   seed[l]. The loop does the same branch-free arithmetic in each lane, which
+   seed[l]. The loops do the same branch-free arithmetic in each lane, which
    the compiler turns into SIMD instructions (-O3): four octaves cost little
    more than one. */
 #define NOISE_LANES 4
+
+/* A memo of the corner gradients of the cells the last lookup fell in, one
+   per thread and per group of seeds. A march's next step is most often in
+   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
+   in 5), and then the 14 hashes a lane are not needed. It changes nothing
+   but the time: noise_memo_should_not_change_the_noise. */
+typedef struct {
+    int      filled;                          /* 0 until the first lookup */
+    uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
+    uint32_t cell[3][NOISE_LANES];
+    float    gradient[8][3][NOISE_LANES];     /* corner k, axis a, lane l */
+} noise_memo;
+#define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
+static noise_memo memo[NOISE_MEMOS];
+#pragma omp threadprivate(memo)
+
 static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
                                  const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
 {
+    noise_memo *m = &memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
     uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
     float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
-    int a, l;
+    uint32_t changed = !m->filled;
+    int a, k, l;
     for (a = 0; a < 3; a++) {
         double pa = noise_wrap(axis(p, a));
         for (l = 0; l < NOISE_LANES; l++) {
@@ -348,22 +369,30 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
             offset[a][l] = (float)(x - corner);
         }
     }
+    for (l = 0; l < NOISE_LANES; l++)
+        changed |= (m->seed[l] ^ seed[l]) | (m->cell[0][l] ^ cell[0][l]) | (m->cell[1][l] ^ cell[1][l]) |
+                   (m->cell[2][l] ^ cell[2][l]);
+    if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
+        for (l = 0; l < NOISE_LANES; l++) {
+            uint32_t ix = cell[0][l], iy = cell[1][l], iz = cell[2][l], h[8];
+            uint32_t h0 = hash_x(seed[l], ix), h1 = hash_x(seed[l], ix + 1);
+            uint32_t h00 = hash_xy(h0, iy), h10 = hash_xy(h1, iy), h01 = hash_xy(h0, iy + 1), h11 = hash_xy(h1, iy + 1);
+            h[0] = hash_xyz(h00, iz); h[1] = hash_xyz(h10, iz); h[2] = hash_xyz(h01, iz); h[3] = hash_xyz(h11, iz);
+            h[4] = hash_xyz(h00, iz + 1); h[5] = hash_xyz(h10, iz + 1); h[6] = hash_xyz(h01, iz + 1); h[7] = hash_xyz(h11, iz + 1);
+            for (k = 0; k < 8; k++) gradient_of(h[k], &m->gradient[k][0][l], &m->gradient[k][1][l], &m->gradient[k][2][l]);
+            m->seed[l] = seed[l];
+            for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
+        }
+        m->filled = 1;
+    }
     for (l = 0; l < NOISE_LANES; l++) {
-        float x = offset[0][l], y = offset[1][l], z = offset[2][l];
-        uint32_t ix = cell[0][l], iy = cell[1][l], iz = cell[2][l];
+        float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
         float u = fade(x), v = fade(y), w = fade(z);
-        uint32_t h0 = hash_x(seed[l], ix), h1 = hash_x(seed[l], ix + 1);
-        uint32_t h00 = hash_xy(h0, iy), h10 = hash_xy(h1, iy), h01 = hash_xy(h0, iy + 1), h11 = hash_xy(h1, iy + 1);
-        float c000 = gradient_dot(hash_xyz(h00, iz), x, y, z);
-        float c100 = gradient_dot(hash_xyz(h10, iz), x - 1, y, z);
-        float c010 = gradient_dot(hash_xyz(h01, iz), x, y - 1, z);
-        float c110 = gradient_dot(hash_xyz(h11, iz), x - 1, y - 1, z);
-        float c001 = gradient_dot(hash_xyz(h00, iz + 1), x, y, z - 1);
-        float c101 = gradient_dot(hash_xyz(h10, iz + 1), x - 1, y, z - 1);
-        float c011 = gradient_dot(hash_xyz(h01, iz + 1), x, y - 1, z - 1);
-        float c111 = gradient_dot(hash_xyz(h11, iz + 1), x - 1, y - 1, z - 1);
-        out[l] = lerpf(lerpf(lerpf(c000, c100, u), lerpf(c010, c110, u), v),
-                       lerpf(lerpf(c001, c101, u), lerpf(c011, c111, u), v), w);
+        for (k = 0; k < 8; k++)  /* g . (offset from corner k) */
+            c[k] = m->gradient[k][0][l] * (x - (k & 1)) + m->gradient[k][1][l] * (y - (k >> 1 & 1)) +
+                   m->gradient[k][2][l] * (z - (k >> 2));
+        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
+                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
     }
 }
 

@@ -857,6 +857,35 @@ static void noise_should_be_isotropic(void **state)
     for (a = 0; a < 3; a++) assert_near(slope2[a] / mean, 1, 0.03);
 }
 
+static void noise_memo_should_not_change_the_noise(void **state)
+{
+    /* Along a line in small steps, the noise with the memo as the last
+       lookup left it (warm) must equal, bit for bit, the noise with the
+       memo emptied first (cold). Seeds 3 and 3 + 4 NOISE_MEMOS share a
+       memo, in turns, so each finds the other's gradients there (the seed
+       is part of the key); seed 4 has a memo of its own, which it reuses
+       while the line stays in the same cells (the cells are the key). */
+    static const double frequency[NOISE_LANES] = {1, 2, 4, 8};
+    const uint32_t first[3] = {3, 3 + NOISE_LANES * NOISE_MEMOS, 4};
+    int i, j, l, reused = 0;
+    (void)state;
+    for (i = 0; i < 3000; i++) {
+        vr_vec3 x = v3(0.013 * i - 7, 0.011 * i + 0.5, -0.017 * i);  /* crosses cells on every axis */
+        for (j = 0; j < 3; j++) {
+            uint32_t seed[NOISE_LANES];
+            noise_memo *m = &memo[first[j] / NOISE_LANES % NOISE_MEMOS], before = *m;
+            float warm[NOISE_LANES], cold[NOISE_LANES];
+            for (l = 0; l < NOISE_LANES; l++) seed[l] = first[j] + (uint32_t)l;
+            gradient_noise_lanes(x, frequency, seed, warm);
+            reused += memcmp(&before, m, sizeof before) == 0;
+            m->filled = 0;
+            gradient_noise_lanes(x, frequency, seed, cold);
+            assert_memory_equal(warm, cold, sizeof warm);
+        }
+    }
+    assert_in_range(reused, 1000, 2900);  /* seed 4 reused its memo, but not always */
+}
+
 /* ----------------------------------------------------------------------
    >>camera and render loop
    ---------------------------------------------------------------------- */
@@ -1832,6 +1861,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(thread_count_should_not_change_the_image),
         cmocka_unit_test(seed_should_select_the_noise),
         cmocka_unit_test(noise_should_be_isotropic),
+        cmocka_unit_test(noise_memo_should_not_change_the_noise),
         cmocka_unit_test(render_should_stop_when_cancelled),
         cmocka_unit_test(extreme_but_legal_scenes_should_render_finite_images),
         cmocka_unit_test(every_scene_should_parse),
