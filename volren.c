@@ -300,19 +300,16 @@ static float flip_sign(float x, uint32_t sign)
     return x;
 }
 
-/* The gradient g at a lattice point of hash h: one of the 12 cube-edge
-   vectors of Perlin's improved noise, (+-1, +-1, 0) and its permutations,
-   all equally likely: the hash's third, h < 2^32/3, < 2^32 2/3 or above,
-   picks the two non-zero axes,
-     (+-1, +-1, 0),  (+-1, 0, +-1)  or  (0, +-1, +-1),
+/* Dot product of the offset (x, y, z) from a lattice point with one of the
+   12 cube-edge gradients (Perlin's improved noise), all equally likely:
+   the hash's third, h < 2^32/3, < 2^32 2/3 or above, picks the two axes,
+     (+-x +-y),  (+-x +-z)  or  (+-y +-z),
    and its bits 0 and 1 the two signs. Comparisons and bit flips, not a
    table or a modulo: they stay in SIMD registers (see gradient_noise_lanes). */
-static void gradient_of(uint32_t h, float *gx, float *gy, float *gz)
+static float gradient_dot(uint32_t h, float x, float y, float z)
 {
-    float first = flip_sign(1, h << 31), second = flip_sign(1, h << 30);
-    *gx = h < 0xaaaaaaabu ? first : 0;
-    *gy = h < 0x55555556u ? second : h < 0xaaaaaaabu ? 0 : first;
-    *gz = h < 0x55555556u ? 0 : second;
+    float u = h < 0xaaaaaaabu ? x : y, v = h < 0x55555556u ? y : z;
+    return flip_sign(u, h << 31) + flip_sign(v, h << 30);
 }
 
 /* Quintic fade 6t^5 - 15t^4 + 10t^3: zero first and second derivative at
@@ -338,7 +335,7 @@ static double noise_wrap(double x) { return fabs(x) < NOISE_PERIOD ? x : fmod(x,
    more than one. */
 #define NOISE_LANES 4
 
-/* A memo of the corner gradients of the cells the last lookup fell in, one
+/* A memo of the corner hashes of the cells the last lookup fell in, one
    per thread and per group of seeds. A march's next step is most often in
    the same cells of every lane (the smoke benchmark's camera rays: 3 steps
    in 5), and then the 14 hashes a lane are not needed. It changes nothing
@@ -347,7 +344,7 @@ typedef struct {
     int      filled;                          /* 0 until the first lookup */
     uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
     uint32_t cell[3][NOISE_LANES];
-    float    gradient[8][3][NOISE_LANES];     /* corner k, axis a, lane l */
+    uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
 } noise_memo;
 #define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
 static noise_memo memo[NOISE_MEMOS];
@@ -374,12 +371,11 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
                    (m->cell[2][l] ^ cell[2][l]);
     if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
         for (l = 0; l < NOISE_LANES; l++) {
-            uint32_t ix = cell[0][l], iy = cell[1][l], iz = cell[2][l], h[8];
-            uint32_t h0 = hash_x(seed[l], ix), h1 = hash_x(seed[l], ix + 1);
-            uint32_t h00 = hash_xy(h0, iy), h10 = hash_xy(h1, iy), h01 = hash_xy(h0, iy + 1), h11 = hash_xy(h1, iy + 1);
-            h[0] = hash_xyz(h00, iz); h[1] = hash_xyz(h10, iz); h[2] = hash_xyz(h01, iz); h[3] = hash_xyz(h11, iz);
-            h[4] = hash_xyz(h00, iz + 1); h[5] = hash_xyz(h10, iz + 1); h[6] = hash_xyz(h01, iz + 1); h[7] = hash_xyz(h11, iz + 1);
-            for (k = 0; k < 8; k++) gradient_of(h[k], &m->gradient[k][0][l], &m->gradient[k][1][l], &m->gradient[k][2][l]);
+            uint32_t hx[2], hxy[4];  /* the x and the x, y steps the corners share */
+            hx[0] = hash_x(seed[l], cell[0][l]);
+            hx[1] = hash_x(seed[l], cell[0][l] + 1);
+            for (k = 0; k < 4; k++) hxy[k] = hash_xy(hx[k & 1], cell[1][l] + (k >> 1));
+            for (k = 0; k < 8; k++) m->hash[k][l] = hash_xyz(hxy[k & 3], cell[2][l] + (k >> 2));
             m->seed[l] = seed[l];
             for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
         }
@@ -388,9 +384,7 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
     for (l = 0; l < NOISE_LANES; l++) {
         float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
         float u = fade(x), v = fade(y), w = fade(z);
-        for (k = 0; k < 8; k++)  /* g . (offset from corner k) */
-            c[k] = m->gradient[k][0][l] * (x - (k & 1)) + m->gradient[k][1][l] * (y - (k >> 1 & 1)) +
-                   m->gradient[k][2][l] * (z - (k >> 2));
+        for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
         out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
                        lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
     }

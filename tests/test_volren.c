@@ -862,7 +862,7 @@ static void noise_memo_should_not_change_the_noise(void **state)
     /* Along a line in small steps, the noise with the memo as the last
        lookup left it (warm) must equal, bit for bit, the noise with the
        memo emptied first (cold). Seeds 3 and 3 + 4 NOISE_MEMOS share a
-       memo, in turns, so each finds the other's gradients there (the seed
+       memo, in turns, so each finds the other's hashes there (the seed
        is part of the key); seed 4 has a memo of its own, which it reuses
        while the line stays in the same cells (the cells are the key). */
     static const double frequency[NOISE_LANES] = {1, 2, 4, 8};
