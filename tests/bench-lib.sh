@@ -11,3 +11,6 @@ with_march() {
   dir=$(cd "$(dirname "$1")" && pwd)
   sed -e "s/^march .*/& $2/" -e "s|density grid \([^/ ][^ ]*\)|density grid $dir/\1|" "$1" > "$3"
 }
+# diffcol N A B: column N of the R row of `volren diff A B` (2 rmse,
+# 3 rel_rmse, 4 mean_abs), with the volren of $vr, else ./volren
+diffcol() { local out; out=$("${vr:-./volren}" diff "$2" "$3"); awk -v c="$1" 'NR == 2 { print $c }' <<<"$out"; }

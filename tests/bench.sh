@@ -7,7 +7,7 @@ out=${1:-docs/performance.md}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
-. tests/bench-lib.sh  # stat, calc, with_march
+. tests/bench-lib.sh  # stat, calc, with_march, diffcol
 render() { ./volren -q --stats "$@"; }
 
 {
@@ -46,21 +46,20 @@ echo "+-0.2%, and a 0 means below about 0.5%.)"
 echo
 echo "| scene | light_cache | brute force (s) | cache (s) | lookups/sample | relative RMSE vs brute force, 4 spp | D_cb | D_cc | D_bb | cache's own error b |"
 echo "|---|---|---|---|---|---|---|---|---|---|"
-rmse() { ./volren diff "$1" "$2" | awk 'NR == 2 { print $3 }'; }
 for run in fog:64 plume:64 smoke:64 smoke:96; do
   n=${run%:*} res=${run#*:} s=tests/bench/${run%:*}.scene
   with_march "$s" "light_cache $res" "$tmp/$n-cache.scene"
   c=$(render -o "$tmp/$n-cache.exr" "$tmp/$n-cache.scene")
-  noisy=$(rmse "$tmp/$n-cache.exr" "$tmp/$n-2.exr")
+  noisy=$(diffcol 3 "$tmp/$n-cache.exr" "$tmp/$n-2.exr")
   render --width 32 --spp 1024 -o "$tmp/$n-cb.exr" "$tmp/$n-cache.scene" >/dev/null
   render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-cb2.exr" "$tmp/$n-cache.scene" >/dev/null
   if [ ! -e "$tmp/$n-bb2.exr" ]; then
     render --width 32 --spp 1024 -o "$tmp/$n-bb.exr" "$s" >/dev/null
     render --width 32 --spp 1024 --seed 1 -o "$tmp/$n-bb2.exr" "$s" >/dev/null
   fi
-  cb=$(calc "sqrt(($(rmse "$tmp/$n-cb.exr" "$tmp/$n-bb2.exr"))^2 / 2 + ($(rmse "$tmp/$n-cb2.exr" "$tmp/$n-bb.exr"))^2 / 2)")
-  cc=$(rmse "$tmp/$n-cb2.exr" "$tmp/$n-cb.exr")
-  bb=$(rmse "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr")
+  cb=$(calc "sqrt(($(diffcol 3 "$tmp/$n-cb.exr" "$tmp/$n-bb2.exr"))^2 / 2 + ($(diffcol 3 "$tmp/$n-cb2.exr" "$tmp/$n-bb.exr"))^2 / 2)")
+  cc=$(diffcol 3 "$tmp/$n-cb2.exr" "$tmp/$n-cb.exr")
+  bb=$(diffcol 3 "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr")
   printf '| %s | %s | %.2f | %.2f | %.1f | %.2f%% | %.2f%% | %.2f%% | %.2f%% | %.2f%% |\n' "$n" "$res" \
     "$(cat "$tmp/$n-brute.seconds")" "$(stat seconds "$c")" "$(stat lookups_per_sample "$c")" \
     "$(calc "$noisy * 100")" "$(calc "$cb * 100")" "$(calc "$cc * 100")" "$(calc "$bb * 100")" \

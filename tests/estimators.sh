@@ -32,9 +32,7 @@ start=$SECONDS
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
-. tests/bench-lib.sh  # stat, calc, with_march
-# diffcol N A B: column N of the R row of `volren diff A B` (2 rmse, 3 rel_rmse, 4 mean_abs)
-diffcol() { "$vr" diff "$2" "$3" > "$tmp/diff"; awk -v c="$1" 'NR == 2 { print $c }' "$tmp/diff"; }
+. tests/bench-lib.sh  # stat, calc, with_march, diffcol
 # the estimators, by key: ratio, or q followed by the shadow_step
 march_of() { case $1 in ratio) echo "transmittance ratio" ;; q*) echo "shadow_step ${1#q}" ;; esac; }
 label_of() { case $1 in ratio) echo "ratio tracking" ;; q*) echo "quadrature, shadow_step ${1#q}" ;; esac; }
