@@ -568,12 +568,13 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
             for (i = 0; i < res; i += 3) {
                 vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), v3(i / 31.0, j / 31.0, k / 31.0)));
                 rng rnd = rng_for_pixel(0, 0);
-                vr_vec3 T = shadow_transmittance(s, x, normalize(sub(s->lights[0].position, x)),
-                                                 length(sub(s->lights[0].position, x)), 1, &rnd);
+                vr_vec3 T;
                 if (length(x) > 1 + sqrt(12) / 31) {  /* no step reads it (node_reach) */
                     skipped++;
                     continue;
                 }
+                T = shadow_transmittance(s, x, normalize(sub(s->lights[0].position, x)),
+                                         length(sub(s->lights[0].position, x)), 1, &rnd);
                 assert_rgb_near(cached_transmittance(g, x), T, 1e-6);  /* jitter off: xi = 0.5 too */
                 shadowed += T.x == 0;
             }
