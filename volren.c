@@ -992,12 +992,12 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
     for (i = 0; i < s->n_lights; i++) {
         const vr_light *light = &s->lights[i];
         vr_vec3 to_light = sub(light->position, x);
-        double dist = length(to_light), r2;
+        double dist = length(to_light), r;
         vr_vec3 w_light, L_i, sigma_s_fp = v3s(0);
         if (dist == 0) continue;  /* no direction to a light exactly here */
         w_light = scale(to_light, 1.0 / dist);
-        r2 = max2(dist, LIGHT_MIN_DISTANCE) * max2(dist, LIGHT_MIN_DISTANCE);
-        L_i = scale(light->intensity, 1.0 / r2);
+        r = max2(dist, LIGHT_MIN_DISTANCE);
+        L_i = scale(light->intensity, 1.0 / (r * r));
         if (s->cache)  /* x lies in the first active medium's box: its grid covers x */
             L_i = mul(L_i, cached_transmittance(&s->cache->grid[c->object[active[0]] * s->cache->n_lights + i], x));
         else
@@ -1894,8 +1894,9 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
     }
     sample_steps = camera_steps * (1 + s->n_lights * shadow_steps);
     if (sample_steps > VR_MAX_SAMPLE_STEPS) {
-        for (i = 0; !first_line[K_MARCH] && i < s->n_objects && s->objects[i].medium < 0; i++) {}
-        p->line = first_line[K_MARCH] ? first_line[K_MARCH] : s->objects[i].line;  /* else the first medium's object */
+        p->line = first_line[K_MARCH];  /* else the line of the first object with a medium */
+        for (i = 0; !p->line && i < s->n_objects; i++)
+            if (s->objects[i].medium >= 0) p->line = s->objects[i].line;
         return fail(p, "one camera sample could take %.3g march steps (%.3g camera steps, each with "
                        "shadow rays of %.3g steps to %d light%s; at most %.0e): use a larger step or "
                        "shadow_step, or smaller media", sample_steps, camera_steps, shadow_steps,
