@@ -474,7 +474,9 @@ static vr_stats work;
 /* d(x) of a medium held by object o, at a point x inside it.
      constant: d = 1
      puff:     d = puff(p)
-     noise:    d = max(0, 1 + amplitude fBm(scale p)) [* puff(p) with fade on]
+     noise:    d = max(0, 1 + amplitude fBm(scale p))
+               fade on: d = max(0, 1 + amplitude (fBm(scale p) - 0.4 (1 - f))) f, f = puff(p):
+               the noise lowered towards the boundary, so its edge is lumpy
      plume:    d = plume_profile(p)
      grid:     d = scale * trilinear(voxels, x) */
 static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
@@ -487,9 +489,13 @@ static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        value = 1 + d->amplitude * fbm(scale(p, d->scale), d->octaves, d->seed);
-        if (value < 0) value = 0;  /* a density cannot be negative */
-        return d->fade ? value * puff_profile(o, p) : value;
+        if (!d->fade) {
+            value = 1 + d->amplitude * fbm(scale(p, d->scale), d->octaves, d->seed);
+        } else {
+            double f = puff_profile(o, p);
+            value = (1 + d->amplitude * (fbm(scale(p, d->scale), d->octaves, d->seed) - 0.4 * (1 - f))) * f;
+        }
+        return value < 0 ? 0 : value;  /* a density cannot be negative */
     case VR_DENSITY_PLUME:
         return plume_profile(d, o, p);
     case VR_DENSITY_GRID:

@@ -832,6 +832,45 @@ static void noise_density_should_be_smooth_nonnegative_and_seeded(void **state)
     vr_scene_free(s);
 }
 
+/* fade on wears the noise away towards the boundary: it keeps the plain
+   noise at the centre, never adds density, is 0 on the boundary, is the
+   puff without noise (amplitude 0), and fills less of the space the nearer
+   the boundary, so the edge is lumpy, not the puff's smooth ellipsoid. */
+static void fade_should_wear_the_noise_away_towards_the_boundary(void **state)
+{
+    vr_scene *s = scene_of("camera eye 0 0 5 target 0 0 0\n"
+                           "medium plain sigma_a 1 1 1 sigma_s 0 0 0 density noise scale 2 octaves 4 amplitude 5 seed 3\n"
+                           "medium faded sigma_a 1 1 1 sigma_s 0 0 0 density noise scale 2 octaves 4 amplitude 5 seed 3 fade on\n"
+                           "medium puff sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
+                           "medium flat sigma_a 1 1 1 sigma_s 0 0 0 density noise amplitude 0 fade on\n"
+                           "sphere center 0 0 0 radius 1 medium plain\n");
+    const vr_object *o = &s->objects[0];
+    int filled[3] = {0, 0, 0}, tried[3] = {0, 0, 0}, i;
+    rng rnd = rng_for_pixel(9, 9);
+    (void)state;
+    assert_true(density_at(&s->media[1], o, v3(0, 0, 0)) == density_at(&s->media[0], o, v3(0, 0, 0)));
+    for (i = 0; i < 30000; i++) {
+        vr_vec3 dir = normalize(v3(rng_uniform(&rnd) - 0.5, rng_uniform(&rnd) - 0.5, rng_uniform(&rnd) - 0.5));
+        double r = rng_uniform(&rnd);
+        vr_vec3 x = scale(dir, r);
+        double plain = density_at(&s->media[0], o, x), faded = density_at(&s->media[1], o, x);
+        double f = density_at(&s->media[2], o, x);
+        int shell = r < 0.3 ? 0 : r < 0.6 ? 1 : r < 0.9 ? 2 : -1;
+        assert_true(faded >= 0 && faded <= plain * f + 1e-12);  /* never more than the plain noise times the puff */
+        assert_true(density_at(&s->media[1], o, dir) < 1e-12);  /* 0 on the boundary */
+        assert_true(density_at(&s->media[3], o, x) == f);        /* amplitude 0: the puff */
+        if (shell < 0) continue;
+        tried[shell]++;
+        filled[shell] += faded > 0;
+    }
+    /* less and less of each shell outwards: 86%, 51% and 20% of its points */
+    assert_true(filled[0] > 0.6 * tried[0]);
+    assert_true(filled[1] < 0.9 * filled[0] * tried[1] / tried[0]);
+    assert_true(filled[2] < 0.6 * filled[1] * tried[2] / tried[1]);
+    assert_true(filled[2] > 0.02 * tried[2]);  /* worn away, not cut off */
+    vr_scene_free(s);
+}
+
 static void noise_should_be_isotropic(void **state)
 {
     /* The gradient picks its two axes by the hash's third, each pair
@@ -1858,6 +1897,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(surfaces_should_be_hit_from_inside_with_a_facing_normal),
         cmocka_unit_test(puff_should_be_one_at_the_centre_and_zero_at_the_boundary),
         cmocka_unit_test(noise_density_should_be_smooth_nonnegative_and_seeded),
+        cmocka_unit_test(fade_should_wear_the_noise_away_towards_the_boundary),
         cmocka_unit_test(camera_rays_should_follow_the_documented_convention),
         cmocka_unit_test(thread_count_should_not_change_the_image),
         cmocka_unit_test(seed_should_select_the_noise),
