@@ -479,6 +479,7 @@ static vr_stats work;
                the noise lowered towards the boundary, so its edge is lumpy
      plume:    d = plume_profile(p)
      grid:     d = scale * trilinear(voxels, x) */
+#define FADE_DEPTH 0.4  /* how far fade on lowers the fBm at the boundary */
 static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
 {
     const vr_density *d = &m->density;
@@ -489,11 +490,12 @@ static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        if (!d->fade) {
-            value = 1 + d->amplitude * fbm(scale(p, d->scale), d->octaves, d->seed);
-        } else {
+        value = fbm(scale(p, d->scale), d->octaves, d->seed);
+        if (d->fade) {
             double f = puff_profile(o, p);
-            value = (1 + d->amplitude * (fbm(scale(p, d->scale), d->octaves, d->seed) - 0.4 * (1 - f))) * f;
+            value = (1 + d->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
+        } else {
+            value = 1 + d->amplitude * value;
         }
         return value < 0 ? 0 : value;  /* a density cannot be negative */
     case VR_DENSITY_PLUME:
