@@ -814,13 +814,14 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
 static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist,
                                     double T_camera, rng *rnd)
 {
-    roulette rr = roulette_of(rnd, T_camera);
+    roulette rr;
     ray r;
     double xi;
     r.origin = x;
     r.dir = w;
     work.shadow_rays++;
     if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) return v3s(0);
+    rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
     if (s->march.ratio) return ratio_tracking(s, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
        TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
