@@ -60,10 +60,11 @@ for run in fog:64 plume:64 smoke:64 smoke:96; do
   cb=$(calc "sqrt(($(diffcol 3 "$tmp/$n-cb.exr" "$tmp/$n-bb2.exr"))^2 / 2 + ($(diffcol 3 "$tmp/$n-cb2.exr" "$tmp/$n-bb.exr"))^2 / 2)")
   cc=$(diffcol 3 "$tmp/$n-cb2.exr" "$tmp/$n-cb.exr")
   bb=$(diffcol 3 "$tmp/$n-bb2.exr" "$tmp/$n-bb.exr")
+  b2=$(calc "($cb)^2 - ($cc)^2 / 2 - ($bb)^2 / 2")  # the cache's own error squared; noise may make it < 0
   printf '| %s | %s | %.2f | %.2f | %.1f | %.2f%% | %.2f%% | %.2f%% | %.2f%% | %.2f%% |\n' "$n" "$res" \
     "$(cat "$tmp/$n-brute.seconds")" "$(stat seconds "$c")" "$(stat lookups_per_sample "$c")" \
     "$(calc "$noisy * 100")" "$(calc "$cb * 100")" "$(calc "$cc * 100")" "$(calc "$bb * 100")" \
-    "$(calc "100 * sqrt(($cb)^2 - ($cc)^2 / 2 - ($bb)^2 / 2 > 0 ? ($cb)^2 - ($cc)^2 / 2 - ($bb)^2 / 2 : 0)")"
+    "$(calc "100 * sqrt($b2 > 0 ? $b2 : 0)")"
 done
 echo
 echo "## Render time against 1/step (noise smoke, 64 px wide, 4 spp, shadow_step = 2 step)"
