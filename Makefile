@@ -5,43 +5,60 @@ CC      ?= cc
 STD      = -std=c99 -pedantic
 WARN     = -Wall -Wextra -Wshadow -Wstrict-prototypes -Wmissing-prototypes \
            -Wpointer-arith -Wcast-align -Wwrite-strings -Wundef -Wvla
-# -O3 turns the lane loops of the noise (gradient_noise_lanes) into SIMD code.
-OPT      = -O3 -march=native
+# Portable by default: the binary runs on any CPU of its architecture, and
+# the noise's SIMD loop picks AVX2 at run time where the CPU has it
+# (VR_SIMD_CLONES in volren.c). `make NATIVE=1` tunes for this CPU alone;
+# that binary may not start on another machine, nor under valgrind.
+# -ffp-contract=off: no fused multiply-add, so every CPU and compiler
+# computes the same floats and the images are the same bit for bit.
+ARCH     = $(if $(NATIVE),-march=native)
+OPT      = -O3 $(ARCH) -ffp-contract=off
 WERROR   = $(if $(CI),-Werror)
 SAN      = -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer -g
 SANFLAGS = $(if $(SANITIZE),$(SAN))
+
+# OpenMP from the compiler where it has it: -fopenmp (gcc, clang with
+# libomp), or Apple's clang with Homebrew's libomp. Without it (or with
+# OPENMP=0) volren builds single-threaded, and the omp pragmas are ignored.
+# (X = $(eval X := ...)$(X) finds a value once, when first used: after
+# make deps has installed what was missing.)
+OPENMP  ?= 1
+omp_ok   = $(shell printf '\043include <omp.h>\nint main(void) { return omp_get_max_threads() < 1; }\n' | \
+             $(CC) $(1) -x c - -o /dev/null 2>/dev/null && echo yes)
+LIBOMP   = $(if $(filter Darwin,$(shell uname -s)),$(shell brew --prefix libomp 2>/dev/null))
+OMP_APPLE = -Xpreprocessor -fopenmp -I$(LIBOMP)/include -L$(LIBOMP)/lib -lomp
+OMPFLAGS = $(eval OMPFLAGS := $(if $(filter 1,$(OPENMP)),$(if $(call omp_ok,-fopenmp),-fopenmp,$(if $(LIBOMP),$(if $(call omp_ok,$(OMP_APPLE)),$(OMP_APPLE))))))$(OMPFLAGS)
+NO_OMP   = -Wno-unknown-pragmas
+OMP      = $(if $(OMPFLAGS),$(OMPFLAGS),$(NO_OMP))
+OMP_NOTE = $(if $(OMPFLAGS),,@echo "volren: $(CC) has no OpenMP$(if $(filter 1,$(OPENMP)),, (OPENMP=0)): building single-threaded$(if $(filter 1,$(OPENMP)),; for threads: apt-get install libomp-dev (clang) or brew install libomp)")
+
+# stb_image_write: its pkg-config module (Debian's libstb-dev, with the code
+# in libstb), or else the bare header in a usual include directory, whose
+# code volren.c then compiles itself (VR_STB_IMPLEMENTATION).
+STB_DIRS = /usr/include /usr/local/include /opt/homebrew/include
+STB_HDR  = $(firstword $(foreach d,$(STB_DIRS),$(wildcard $(d)/stb_image_write.h $(d)/stb/stb_image_write.h)))
+STB_PKG  = $(eval STB_PKG := $(shell pkg-config --exists stb 2>/dev/null && echo stb))$(STB_PKG)
+STB_CFLAGS = $(if $(STB_PKG),,$(if $(STB_HDR),-I$(dir $(STB_HDR)) -DVR_STB_IMPLEMENTATION))
 # pkg-config's -I becomes -isystem: library headers are not ours to warn about.
-PKG      = $(patsubst -I%,-isystem %,$(shell pkg-config --cflags stb OpenEXR))
-CFLAGS   = $(STD) $(WARN) $(WERROR) $(OPT) -fopenmp $(SANFLAGS) $(PKG)
-LDLIBS   = $(shell pkg-config --libs stb OpenEXR) -lm
-TESTLIBS = $(shell pkg-config --libs cmocka)
+PKG      = $(patsubst -I%,-isystem %,$(shell pkg-config --cflags $(STB_PKG) OpenEXR 2>/dev/null) $(STB_CFLAGS))
+CFLAGS   = $(STD) $(WARN) $(WERROR) $(OPT) $(OMP) $(SANFLAGS) $(PKG)
+LDLIBS   = $(shell pkg-config --libs $(STB_PKG) OpenEXR 2>/dev/null) -lm
+TESTLIBS = $(shell pkg-config --libs cmocka 2>/dev/null)
 REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators
+.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators
 SHELL = /bin/bash
 
 all: volren
 
-# Debian/Ubuntu package of each pkg-config module, and of each tool, volren needs.
-DEPS  = stb:libstb-dev OpenEXR:libopenexr-dev cmocka:libcmocka-dev
-TOOLS = valgrind:valgrind clang:clang
-
+# Installs what is missing with apt-get, or says how (tests/deps.sh).
 deps:
-	@missing=""; command -v pkg-config >/dev/null || missing="pkg-config"; \
-	for d in $(DEPS); do pkg-config --exists "$${d%%:*}" 2>/dev/null || missing="$$missing $${d#*:}"; done; \
-	for d in $(TOOLS); do command -v "$${d%%:*}" >/dev/null || missing="$$missing $${d#*:}"; done; \
-	if [ -n "$$missing" ]; then \
-	  if [ "$$(id -u)" = 0 ]; then sudo=""; elif command -v sudo >/dev/null; then sudo="sudo"; \
-	  else echo "volren needs these packages; install them as root: apt-get install$$missing"; exit 1; fi; \
-	  echo "volren: installing$$missing with apt-get"; \
-	  $$sudo env DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null && \
-	  $$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || \
-	  { echo "volren needs these packages; apt-get could not install them: apt-get install$$missing"; exit 1; }; \
-	fi
+	@tests/deps.sh $(CC)
 
 volren: volren.c volren.h | deps
+	$(OMP_NOTE)
 	$(CC) $(CFLAGS) -o $@ volren.c $(LDLIBS)
 
 run: volren
@@ -59,17 +76,37 @@ tests/test_volren: tests/test_volren.c volren.c volren.h | deps
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
 tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps
-	$(CC) $(STD) $(WARN) $(WERROR) -O1 -fopenmp $(SAN) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	$(CC) $(STD) $(WARN) $(WERROR) -O1 -ffp-contract=off $(OMP) $(SAN) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+
+# The suite as other students' compilers build it: clang with OpenMP, and
+# $(CC) without OpenMP (as Apple's clang has none), single-threaded.
+tests/test_volren_clang: tests/test_volren.c volren.c volren.h | deps
+	clang $(STD) $(WARN) $(WERROR) $(OPT) -fopenmp $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+tests/test_volren_serial: tests/test_volren.c volren.c volren.h | deps
+	$(CC) $(STD) $(WARN) $(WERROR) $(OPT) $(NO_OMP) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+
+# valgrind decodes no AVX-512 (nor other code newer than it), so it runs a
+# build of its own for the baseline CPU, whatever NATIVE says.
+tests/volren_valgrind: volren.c volren.h | deps
+	$(CC) $(STD) $(WARN) $(WERROR) -O2 -g -ffp-contract=off $(OMP) $(PKG) -o $@ volren.c $(LDLIBS)
 
 # libFuzzer harnesses of the scene parser and the grid reader (clang; no OpenMP needed).
 tests/fuzz_%: tests/fuzz_%.c volren.c volren.h | deps
-	clang $(STD) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(PKG) \
+	clang $(STD) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(NO_OMP) $(PKG) \
 	  -DVR_NO_MAIN -o $@ $< $(LDLIBS)
 
-# `make test`: the suite, the suite under sanitizers, a render under
-# valgrind, and short runs of both fuzzers (FUZZ_SECONDS each: 60 in CI,
-# 10 elsewhere). The example grids come first: scenes and references use them.
-test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tests/fuzz_grid
+# `make check`: the cmocka suite alone, for iterating (under 30 s on 2
+# cores). One test, or those matching a glob: ./tests/test_volren 'noise_*'.
+check: scenes tests/test_volren
+	./tests/test_volren
+
+# `make test`: the suite, the suite under sanitizers, built by clang and
+# without OpenMP, a render under valgrind, and short runs of both fuzzers
+# (FUZZ_SECONDS each: 60 in CI, 10 elsewhere). The example grids come
+# first: scenes and references use them.
+TEST_BUILDS = tests/test_volren tests/test_volren_san tests/test_volren_clang tests/test_volren_serial \
+              tests/volren_valgrind tests/fuzz_scene tests/fuzz_grid
+test: volren scenes $(TEST_BUILDS)
 	./tests/test_volren
 	@echo "== the links from docs/ to line ranges of volren.c are current"
 	tests/doc-links.sh
@@ -77,8 +114,12 @@ test: volren scenes tests/test_volren tests/test_volren_san tests/fuzz_scene tes
 	bash tests/doc-examples.sh
 	@echo "== the suite again under ASan + UBSan"
 	./tests/test_volren_san
-	@echo "== a small render under valgrind"
-	valgrind -q --error-exitcode=1 --leak-check=full ./volren -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
+	@echo "== the suite built by clang with OpenMP"
+	./tests/test_volren_clang
+	@echo "== the suite built without OpenMP, single-threaded"
+	./tests/test_volren_serial
+	@echo "== a small render under valgrind (a baseline build)"
+	valgrind -q --error-exitcode=1 --leak-check=full ./tests/volren_valgrind -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
 	@$(MAKE) --no-print-directory assignment-check
 	@$(MAKE) --no-print-directory fuzz
 
@@ -145,5 +186,5 @@ tests/bench_lookup: tests/bench_lookup.c volren.c volren.h | deps
 	$(CC) $(CFLAGS) -DVR_NO_MAIN -o $@ tests/bench_lookup.c $(LDLIBS)
 
 clean:
-	rm -f volren tests/test_volren tests/test_volren_san tests/fuzz_scene tests/fuzz_grid tests/bench_lookup *.png *.exr
+	rm -f volren $(TEST_BUILDS) tests/bench_lookup *.png *.exr
 	rm -rf scenes/grids

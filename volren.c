@@ -30,6 +30,9 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#ifdef VR_STB_IMPLEMENTATION  /* the bare header, no libstb: its code goes here */
+#define STB_IMAGE_WRITE_IMPLEMENTATION
+#endif
 #include <stb_image_write.h>
 #include <openexr.h>
 #ifdef _OPENMP
@@ -60,6 +63,22 @@
 /* Two vectors whose normalized cross product is shorter than this are
    taken as parallel (the camera's up and forward). */
 #define PARALLEL_EPSILON 1e-9
+
+/* The noise's lane loops (gradient_noise_lanes) are compiled twice, for
+   any x86-64 CPU and for one with AVX2 (x86-64-v3), and the program picks
+   one for the CPU it runs on when it starts (GCC's and clang's
+   target_clones, which needs an ELF system's ifunc). So the portable
+   build runs the noise near the speed of a -march=native one, and the
+   Makefile's -ffp-contract=off keeps both versions' floats the same, bit
+   for bit. Elsewhere (aarch64, macOS) there is one version. */
+#if defined(__x86_64__) && defined(__ELF__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define VR_SIMD_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#endif
+#endif
+#ifndef VR_SIMD_CLONES
+#define VR_SIMD_CLONES
+#endif
 
 #if defined(__GNUC__)
 #define VR_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
@@ -350,6 +369,7 @@ typedef struct {
 static noise_memo memo[NOISE_MEMOS];
 #pragma omp threadprivate(memo)
 
+VR_SIMD_CLONES
 static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
                                  const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
 {
@@ -902,6 +922,7 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
     struct vr_cache *cache = calloc(1, sizeof *cache);
     int i, l, res = s->march.light_cache;
     size_t nodes = (size_t)res * (size_t)res * (size_t)res;
+    (void)threads;  /* read only by OpenMP */
     if (!cache) return NULL;
     cache->n_lights = s->n_lights;
     cache->grid = calloc((size_t)s->n_objects * (size_t)s->n_lights + 1, sizeof *cache->grid);
@@ -2765,6 +2786,11 @@ int vr_main(int argc, char **argv)
             scene_path = a;
         }
     }
+#ifndef _OPENMP
+    if (opt.threads > 1)
+        fprintf(stderr, "volren: this build has no OpenMP, so it renders on 1 thread, not %d "
+                        "(README.md, 'Building': a compiler with OpenMP)\n", opt.threads);
+#endif
     if (!scene_path) return usage_error("no scene given%s; try: volren scenes/default.scene", "");
     if (!out_path) {
         default_output(scene_path, out_default, sizeof out_default);

@@ -945,10 +945,16 @@ static void camera_rays_should_follow_the_documented_convention(void **state)
 
 static void thread_count_should_not_change_the_image(void **state)
 {
-    vr_scene *s = small_scene("scenes/default.scene", 40, 30, 2);
+    vr_scene *s;
     size_t bytes = (size_t)40 * 30 * 3 * sizeof(float);
-    float *one = render_with(s, 1, 42), *two = render_with(s, 2, 42), *five = render_with(s, 5, 42);
+    float *one, *two, *five;
     (void)state;
+#ifndef _OPENMP
+    print_message("skipped: this build has no OpenMP, so every render has one thread\n");
+    skip();
+#endif
+    s = small_scene("scenes/default.scene", 40, 30, 2);
+    one = render_with(s, 1, 42), two = render_with(s, 2, 42), five = render_with(s, 5, 42);
     assert_memory_equal(one, two, bytes);
     assert_memory_equal(one, five, bytes);
     free(one); free(two); free(five);

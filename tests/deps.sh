@@ -1,0 +1,90 @@
+#!/usr/bin/env bash
+# make deps: checks what the build and the tests need, and installs what is
+# missing with apt-get (Debian, Ubuntu) as root or with sudo. Elsewhere it
+# installs nothing: it prints one line naming what is missing and the
+# command that installs it on this system (Homebrew, dnf, pacman), and fails.
+#
+# Usage: tests/deps.sh [CC]. Needs, each checked as the build will use it:
+#   pkg-config, OpenEXR and cmocka   pkg-config modules
+#   stb_image_write.h                pkg-config module stb, else the header in
+#                                    an include directory (see STB_DIRS below)
+#   valgrind, clang with OpenMP      for make test (clang also runs libFuzzer)
+set -uo pipefail
+cc=${1:-cc}
+
+# name  Debian  Homebrew  Fedora  Arch: one package per system, "-" where the
+# system has none ("clang-omp" is clang's OpenMP runtime).
+table="
+pkg-config  pkg-config      pkg-config  pkgconf              pkgconf
+openexr     libopenexr-dev  openexr     openexr-devel        openexr
+cmocka      libcmocka-dev   cmocka      libcmocka-devel      cmocka
+stb         libstb-dev      -           stb_image_write-devel stb
+valgrind    valgrind        -           valgrind             valgrind
+clang       clang           llvm        clang                clang
+clang-omp   libomp-dev      libomp      libomp-devel         openmp
+"
+# The include directories searched for stb_image_write.h without pkg-config
+# (the Makefile searches the same ones).
+STB_DIRS="/usr/include /usr/local/include /opt/homebrew/include"
+
+has_stb() {
+    pkg-config --exists stb 2>/dev/null && return 0
+    local d
+    for d in $STB_DIRS; do [ -e "$d/stb_image_write.h" ] || [ -e "$d/stb/stb_image_write.h" ] && return 0; done
+    return 1
+}
+# compiles and links a program that calls OpenMP with clang
+clang_has_openmp() {
+    printf '#include <omp.h>\nint main(void) { return omp_get_max_threads() < 1; }\n' |
+        clang -fopenmp -x c - -o /dev/null 2>/dev/null
+}
+has() {
+    case $1 in
+    pkg-config) command -v pkg-config >/dev/null ;;
+    openexr) pkg-config --exists OpenEXR 2>/dev/null ;;
+    cmocka) pkg-config --exists cmocka 2>/dev/null ;;
+    stb) has_stb ;;
+    valgrind) command -v valgrind >/dev/null ;;
+    clang) command -v clang >/dev/null ;;
+    clang-omp) ! command -v clang >/dev/null || clang_has_openmp ;;
+    esac
+}
+# column N (2 Debian ... 5 Arch) of the packages missing
+packages() {
+    local name col=$1
+    for name in $missing; do awk -v n="$name" -v c="$col" '$1 == n && $c != "-" { print $c }' <<<"$table"; done | tr '\n' ' '
+}
+check() {
+    missing=""
+    local name
+    for name in $(awk 'NF { print $1 }' <<<"$table"); do has "$name" || missing="$missing $name"; done
+    # valgrind does not run on macOS: make test skips it there
+    [ "$(uname -s)" = Darwin ] && missing=${missing/ valgrind/}
+    [ -z "$missing" ]
+}
+
+check && exit 0
+
+if command -v apt-get >/dev/null; then
+    pkgs=$(packages 2)
+    if [ "$(id -u)" = 0 ]; then sudo=""
+    elif command -v sudo >/dev/null; then sudo="sudo"
+    else echo "volren needs these packages; install them as root: apt-get install $pkgs" >&2; exit 1; fi
+    echo "volren: installing $pkgs with apt-get"
+    if ! { $sudo env DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null &&
+           $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs >/dev/null; }; then
+        echo "volren needs these packages; apt-get could not install them: apt-get install $pkgs" >&2; exit 1
+    fi
+    check && exit 0
+    echo "volren: still missing after apt-get:$missing" >&2; exit 1
+fi
+
+# No apt-get: say what to run, run nothing.
+stb_note=""
+case $missing in *stb*) stb_note="; stb_image_write.h (github.com/nothings/stb) goes in one of: $STB_DIRS";; esac
+if [ "$(uname -s)" = Darwin ]; then how="brew install $(packages 3)"
+elif command -v dnf >/dev/null; then how="sudo dnf install $(packages 4)"
+elif command -v pacman >/dev/null; then how="sudo pacman -S $(packages 5)"
+else how="your package manager's packages for:$missing"; fi
+echo "volren needs:$missing; install with: ${how% }$stb_note" >&2
+exit 1
