@@ -21,6 +21,7 @@
 
 #include <ctype.h>
 #include <errno.h>
+#include <float.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -45,10 +46,16 @@
 
 #define PI 3.14159265358979323846
 
-/* A ray that leaves a surface ignores hits closer than this, so it does not
-   find the surface it starts on again through rounding (scene units; the
-   scenes are 0.1 to 100 units across). */
+/* A ray that leaves a point x ignores hits closer than hit_epsilon(x), so
+   it does not find the surface it starts on again through rounding: the
+   larger of HIT_EPSILON (scene units; the scenes are 0.1 to 100 units
+   across) and HIT_RELATIVE |x| (|x| its largest coordinate). A double
+   resolves a coordinate x to 2.2e-16 |x| (1e12 to 1.2e-4), so far from the
+   origin a fixed epsilon would be below the rounding of the hit point and
+   a surface would shadow itself (acne); HIT_RELATIVE is about 450 of those
+   steps. Below |x| = 1e7 the epsilon is HIT_EPSILON. */
 #define HIT_EPSILON 1e-6
+#define HIT_RELATIVE 1e-13
 
 /* Point lights are points, so 1/r^2 is unbounded next to one. Distances
    below this are taken as this when lighting, which keeps a sample that
@@ -117,6 +124,7 @@ static vr_vec3 vexp(vr_vec3 a)
     return v3(exp(a.x), exp(a.y), exp(a.z));
 }
 static double axis(vr_vec3 a, int i) { return i == 0 ? a.x : i == 1 ? a.y : a.z; }
+static vr_vec3 vabs(vr_vec3 a) { return v3(fabs(a.x), fabs(a.y), fabs(a.z)); }
 
 /* ======================================================================
    >>rng  splitmix64: tiny, fast and good enough for sampling. Every pixel
@@ -152,6 +160,8 @@ static rng rng_for_pixel(uint64_t seed, uint64_t pixel)
 typedef struct { vr_vec3 origin, dir; } ray;  /* dir has unit length */
 
 static vr_vec3 ray_at(ray r, double t) { return add(r.origin, scale(r.dir, t)); }
+
+static double hit_epsilon(vr_vec3 x) { return max2(HIT_EPSILON, HIT_RELATIVE * max3(vabs(x))); }
 
 /* |o + t d - c|^2 = R^2 with |d| = 1:  t = -b -+ sqrt(R^2 - |oc - b d|^2),
    b = d.(o - c). The perpendicular form of the discriminant keeps its
@@ -715,7 +725,9 @@ static int survives_roulette(vr_vec3 *T, const roulette *rr)
     double weight = rr->w * max3(*T), q;
     if (weight >= RR_THRESHOLD) return 1;  /* q >= 1: no division at every step */
     q = weight / RR_THRESHOLD;
-    if (rng_uniform(rr->rnd) >= q) return 0;
+    /* a q below DBL_MIN survives only if xi = 0, and then 1 / q would
+       overflow: such a march stops, losing less than 1e-308 of the pixel */
+    if (q < DBL_MIN || rng_uniform(rr->rnd) >= q) return 0;
     *T = scale(*T, 1 / q);
     return 1;
 }
@@ -840,7 +852,7 @@ static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, dou
     r.origin = x;
     r.dir = w;
     work.shadow_rays++;
-    if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) return v3s(0);
+    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) return v3s(0);
     rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
     if (s->march.ratio) return ratio_tracking(s, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
@@ -893,7 +905,7 @@ static vr_vec3 node_optical_depth(const vr_scene *s, vr_vec3 x, vr_vec3 light, d
     if (dist == 0) return v3s(0);
     r.origin = x;
     r.dir = scale(to, 1 / dist);
-    if (nearest_surface(s, r, HIT_EPSILON, dist, NULL)) *visible = 0;
+    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) *visible = 0;
     return optical_depth(s, r, 0, dist, s->march.shadow_step, 0.5, NULL);
 }
 
@@ -1168,7 +1180,7 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, r
 static vr_vec3 radiance_terms(const vr_scene *s, ray r, rng *rnd, ray_terms *t)
 {
     hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
-    int on_surface = nearest_surface(s, r, HIT_EPSILON, INFINITY, &h);
+    int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
     vr_vec3 L = march_camera_ray(s, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
     if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */

@@ -1037,6 +1037,42 @@ static void extreme_but_legal_scenes_should_render_finite_images(void **state)
     }
 }
 
+/* A lit floor with a ball on it and the ball's shadow, moved by offset o
+   along every axis. Legal coordinates reach VR_MAX_MAGNITUDE, where a
+   double resolves 1.2e-4: a fixed hit epsilon (1e-6) would be below the
+   rounding of a hit point, and the floor would shadow itself in specks. */
+static vr_scene *far_scene(double o)
+{
+    char text[1024];
+    snprintf(text, sizeof text,
+             "image 48 36\nspp 2\ncamera eye %.17g %.17g %.17g target %.17g %.17g %.17g fov 50\n"
+             "light point position %.17g %.17g %.17g intensity 30 30 30\nmaterial w diffuse 0.8 0.8 0.8\n"
+             "box min %.17g %.17g %.17g max %.17g %.17g %.17g material w\n"
+             "sphere center %.17g %.17g %.17g radius 0.75 material w\n",
+             o, o + 3, o + 4, o, o, o, o + 1, o + 3, o + 1, o - 4, o - 1, o - 4, o + 4, o, o + 4,
+             o, o + 0.75, o);
+    return scene_of(text);
+}
+
+static void a_scene_far_from_the_origin_should_look_as_at_the_origin(void **state)
+{
+    static const double offsets[] = {1e9, 1e11, VR_MAX_MAGNITUDE - 8};  /* the scene reaches o + 4 */
+    vr_scene *near = far_scene(0);
+    size_t i, n = (size_t)near->width * near->height * 3;
+    float *expected = render_with(near, 0, 7);
+    (void)state;
+    for (i = 0; i < COUNT(offsets); i++) {
+        vr_scene *far = far_scene(offsets[i]);
+        float *rgb = render_with(far, 0, 7);
+        double error = relative_rmse(rgb, expected, n);
+        if (error > 0.02) fail_msg("offset %g: relative RMSE %.3f against the scene at the origin", offsets[i], error);
+        free(rgb);
+        vr_scene_free(far);
+    }
+    free(expected);
+    vr_scene_free(near);
+}
+
 /* ----------------------------------------------------------------------
    >>parser: every scene parses, every kind of bad input is refused
    ---------------------------------------------------------------------- */
@@ -1911,6 +1947,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(noise_memo_should_not_change_the_noise),
         cmocka_unit_test(render_should_stop_when_cancelled),
         cmocka_unit_test(extreme_but_legal_scenes_should_render_finite_images),
+        cmocka_unit_test(a_scene_far_from_the_origin_should_look_as_at_the_origin),
         cmocka_unit_test(every_scene_should_parse),
         cmocka_unit_test(every_kind_of_bad_input_should_name_its_line),
         cmocka_unit_test(counts_beyond_the_limits_should_be_refused),
