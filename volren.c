@@ -620,8 +620,8 @@ static void find_media(const vr_scene *s, ray r, double t_min, double t_max, cro
     for (i = 0; i < s->n_objects; i++) {
         double t0, t1;
         if (s->objects[i].medium < 0 || !ray_object(&s->objects[i], r, &t0, &t1)) continue;
-        t0 = fmax(t0, t_min);
-        t1 = fmin(t1, t_max);
+        t0 = max2(t0, t_min);
+        t1 = min2(t1, t_max);
         if (!(t1 > t0)) continue;
         c->object[c->n] = i;
         c->t0[c->n] = t0;
