@@ -77,7 +77,11 @@ tree() {
   stub volren.c "$1/volren.c" "${2:-}"
   { printf '> **A student tree**, made by `make assignment`: the SOLUTION regions of\n'
     printf '> `volren.c` (%s) are stubs to write. docs/assignments.md says\n' "$(grep -o 'SOLUTION BEGIN [a-z_]* \*/' "$1/volren.c" | awk '!s[$3]++ { printf "%s%s", n++ ? ", " : "", $3 }')"
-    printf '> what to write, which tests check it, and what to hand in.\n\n'
+    printf '> what to write, which tests check it, and what to hand in.\n>\n'
+    printf '> While you work: `make check` runs the test suite alone (under half a\n'
+    printf '> minute); `./tests/test_volren NAME` runs one test, and a glob such as\n'
+    printf "> \`./tests/test_volren 'phase_*'\` those whose names match it. \`make test\`\n"
+    printf '> runs everything: the suite built three ways, sanitizers, valgrind, fuzzing.\n\n'
     cat README.md; } > "$1/README.md"
   (cd "$1" && tests/doc-links.sh --fix >/dev/null)  # the docs' links, to the stubbed file's lines
 }
