@@ -128,7 +128,7 @@ test: volren scenes $(TEST_BUILDS)
 # docs/estimators.md and its plots. Needs gnuplot (apt-get install
 # gnuplot-nox; not installed by deps, which every build runs). About 3 minutes.
 estimators: volren
-	OPT='$(OPT)' tests/estimators.sh docs/estimators.md
+	OPT='$(OPT) $(OMP)' tests/estimators.sh docs/estimators.md
 
 # The pictures of docs/theory.md from docs/images/src, and their captions'
 # numbers (about a minute on 2 cores).
@@ -179,12 +179,16 @@ references: volren scenes
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md and the README's pictures to
 # docs/images. About 15 minutes on 2 cores.
-bench: volren scenes tests/bench_lookup
-	OPT='$(OPT)' tests/bench.sh docs/performance.md
+bench: volren scenes tests/bench_lookup tests/volren_native
+	OPT='$(OPT) $(OMP)' tests/bench.sh docs/performance.md
+
+# For make bench's portable-against-native row: the build of make NATIVE=1.
+tests/volren_native: volren.c volren.h | deps
+	$(CC) $(STD) $(WARN) $(WERROR) -O3 -march=native -ffp-contract=off $(OMP) $(PKG) -o $@ volren.c $(LDLIBS)
 
 tests/bench_lookup: tests/bench_lookup.c volren.c volren.h | deps
 	$(CC) $(CFLAGS) -DVR_NO_MAIN -o $@ tests/bench_lookup.c $(LDLIBS)
 
 clean:
-	rm -f volren $(TEST_BUILDS) tests/bench_lookup *.png *.exr
+	rm -f volren $(TEST_BUILDS) tests/bench_lookup tests/volren_native *.png *.exr
 	rm -rf scenes/grids

@@ -15,7 +15,8 @@ echo "# volren: performance"
 echo
 echo "Written by \`make bench\` (tests/bench.sh) on $(date -u +%Y-%m-%d):"
 echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores;"
-echo "$(cc --version | head -1); \`${OPT:-see Makefile} -fopenmp\`. Times are wall-clock seconds of one run."
+echo "$(cc --version | head -1); the default, portable build (\`${OPT:-see Makefile}\`),"
+echo "except where a row says -march=native. Times are wall-clock seconds of one run."
 echo
 echo "## Benchmark scenes, brute force (a marched shadow ray at every camera step)"
 echo
@@ -32,6 +33,19 @@ for s in tests/bench/*.scene; do
     "$(calc "$t1 / $t2")" "$same" "$(calc "$samples / $t2")" \
     "$(stat lookups_per_sample "$two")" "$(stat lookups_per_second "$two")" "$(stat camera_steps_per_sample "$two")"
 done
+echo
+echo "## The portable build against -march=native (noise smoke, brute force, 2 threads)"
+echo
+echo "The default build runs on any x86-64 CPU and picks the noise's AVX2 version"
+echo "at run time; \`make NATIVE=1\` compiles all of volren for this CPU alone."
+echo
+echo "| build | seconds | same image |"
+echo "|---|---|---|"
+p=$(render --threads 2 -o "$tmp/smoke-portable.exr" tests/bench/smoke.scene)
+nat=$(./tests/volren_native -q --stats --threads 2 -o "$tmp/smoke-native.exr" tests/bench/smoke.scene)
+same=$(cmp -s "$tmp/smoke-portable.exr" "$tmp/smoke-native.exr" && echo yes || echo NO)
+printf '| portable (default) | %.2f | |\n| -march=native | %.2f | %s |\n' "$(stat seconds "$p")" "$(stat seconds "$nat")" "$same"
+printf '| portable / native | %.3f | |\n' "$(calc "$(stat seconds "$p") / $(stat seconds "$nat")")"
 echo
 echo "## The light cache, 2 threads; brute force from the table above"
 echo

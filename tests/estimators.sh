@@ -212,7 +212,7 @@ echo "# volren: shadow-ray estimators"
 echo
 echo "Written by \`make estimators\` (tests/estimators.sh) on $(date -u +%Y-%m-%d):"
 echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores;"
-echo "$(cc --version | head -1); \`${OPT:-see Makefile} -fopenmp\`. Times are wall-clock"
+echo "$(cc --version | head -1); \`${OPT:-see Makefile}\`. Times are wall-clock"
 echo "seconds of one run on 2 threads, with the CPU seconds (user + system) beside"
 echo "them: other work on the machine stretches wall time (load average at the end:"
 echo "$(cut -d' ' -f1-3 /proc/loadavg)). The renders took ${render_s} s."
