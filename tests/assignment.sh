@@ -111,7 +111,7 @@ check() {
   echo "== 2. with one region a stub, its own tests fail"
   for r in $(regions); do  # a copy of the sources with region r a stub, tests run from here
     mkdir -p "$work/$r/tests"
-    cp Makefile volren.h "$work/$r/" && cp tests/*.c tests/*.h "$work/$r/tests/"
+    cp Makefile volren.h "$work/$r/" && cp tests/*.c tests/*.h tests/deps.sh "$work/$r/tests/"
     stub volren.c "$work/$r/volren.c" "$r"
     make -s -C "$work/$r" CI=1 tests/test_volren
     for t in $(tests_of "$r"); do
@@ -123,7 +123,7 @@ check() {
   done
   echo "== 3. the solution re-inserted is volren.c again, and its tests pass"
   mkdir -p "$work/back/tests"
-  cp Makefile volren.h "$work/back/" && cp tests/*.c tests/*.h "$work/back/tests/"
+  cp Makefile volren.h "$work/back/" && cp tests/*.c tests/*.h tests/deps.sh "$work/back/tests/"
   reinsert "$work/student/volren.c" volren.c "$work/back/volren.c"
   cmp volren.c "$work/back/volren.c"
   make -s -C "$work/back" CI=1 tests/test_volren
