@@ -24,10 +24,12 @@ SANFLAGS = $(if $(SANITIZE),$(SAN))
 # make deps has installed what was missing.)
 OPENMP  ?= 1
 omp_ok   = $(shell printf '\043include <omp.h>\nint main(void) { return omp_get_max_threads() < 1; }\n' | \
-             $(CC) $(1) -x c - -o /dev/null 2>/dev/null && echo yes)
+             $(1) $(2) -x c - -o /dev/null 2>/dev/null && echo yes)
 LIBOMP   = $(if $(filter Darwin,$(shell uname -s)),$(shell brew --prefix libomp 2>/dev/null))
 OMP_APPLE = -Xpreprocessor -fopenmp -I$(LIBOMP)/include -L$(LIBOMP)/lib -lomp
-OMPFLAGS = $(eval OMPFLAGS := $(if $(filter 1,$(OPENMP)),$(if $(call omp_ok,-fopenmp),-fopenmp,$(if $(LIBOMP),$(if $(call omp_ok,$(OMP_APPLE)),$(OMP_APPLE))))))$(OMPFLAGS)
+omp_flags = $(if $(filter 1,$(OPENMP)),$(if $(call omp_ok,$(1),-fopenmp),-fopenmp,$(if $(LIBOMP),$(if $(call omp_ok,$(1),$(OMP_APPLE)),$(OMP_APPLE)))))
+OMPFLAGS = $(eval OMPFLAGS := $(call omp_flags,$(CC)))$(OMPFLAGS)
+CLANG_OMP = $(eval CLANG_OMP := $(call omp_flags,clang))$(CLANG_OMP)
 NO_OMP   = -Wno-unknown-pragmas
 OMP      = $(if $(OMPFLAGS),$(OMPFLAGS),$(NO_OMP))
 OMP_NOTE = $(if $(OMPFLAGS),,@echo "volren: $(CC) has no OpenMP$(if $(filter 1,$(OPENMP)),, (OPENMP=0)): building single-threaded$(if $(filter 1,$(OPENMP)),; for threads: apt-get install libomp-dev (clang) or brew install libomp)")
@@ -81,7 +83,7 @@ tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps
 # The suite as other students' compilers build it: clang with OpenMP, and
 # $(CC) without OpenMP (as Apple's clang has none), single-threaded.
 tests/test_volren_clang: tests/test_volren.c volren.c volren.h | deps
-	clang $(STD) $(WARN) $(WERROR) $(OPT) -fopenmp $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	clang $(STD) $(WARN) $(WERROR) $(OPT) $(if $(CLANG_OMP),$(CLANG_OMP),$(NO_OMP)) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
 tests/test_volren_serial: tests/test_volren.c volren.c volren.h | deps
 	$(CC) $(STD) $(WARN) $(WERROR) $(OPT) $(NO_OMP) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
 

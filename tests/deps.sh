@@ -33,10 +33,15 @@ has_stb() {
     for d in $STB_DIRS; do [ -e "$d/stb_image_write.h" ] || [ -e "$d/stb/stb_image_write.h" ] && return 0; done
     return 1
 }
-# compiles and links a program that calls OpenMP with clang
+# compiles and links a program that calls OpenMP with clang; Apple's clang
+# takes Homebrew's libomp as the Makefile gives it (OMP_APPLE)
 clang_has_openmp() {
+    local flags="-fopenmp" omp
+    if [ "$(uname -s)" = Darwin ] && omp=$(brew --prefix libomp 2>/dev/null); then
+        flags="-Xpreprocessor -fopenmp -I$omp/include -L$omp/lib -lomp"
+    fi
     printf '#include <omp.h>\nint main(void) { return omp_get_max_threads() < 1; }\n' |
-        clang -fopenmp -x c - -o /dev/null 2>/dev/null
+        clang $flags -x c - -o /dev/null 2>/dev/null
 }
 has() {
     case $1 in
