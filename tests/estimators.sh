@@ -387,8 +387,7 @@ with_march "$scene" "shadow_step $fine" "$tmp/preview.scene"
 marker='<!-- notes: not written by make estimators -->'
 notes=""
 [ -f "$out" ] && notes=$(sed -n "/^$marker\$/,\$p" "$out")
-[ -n "$notes" ] || notes=$(printf '%s\n\n## Notes\n\nChanges to tests/estimators.scene, each with its reason:\n\n* %s: the first version.' \
-  "$marker" "$(date -u +%Y-%m-%d)")
+[ -n "$notes" ] || notes=$(printf '%s\n\n## Notes\n\nWhy tests/estimators.scene is as it is (each setting and its reason).' "$marker")
 { cat "$tmp/table.md"; echo; echo "$notes"; } > "$tmp/out.md"
 mv "$tmp/out.md" "$out"
 cat "$out"
