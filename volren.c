@@ -635,19 +635,6 @@ static void find_media(const vr_scene *s, ray r, double t_min, double t_max, cro
     }
 }
 
-/* Which of the crossed media cover span b, from breaks[b] to breaks[b + 1]
-   (tested at its middle); returns their count, 0 for an empty span, and
-   writes their indices into c->object (positions) into active. */
-static int active_media(const crossing *c, int b, int *active)
-{
-    double a = c->breaks[b], span = c->breaks[b + 1] - a, t = a + 0.5 * span;
-    int k, n = 0;
-    if (!(span > 0)) return 0;
-    for (k = 0; k < c->n; k++)
-        if (c->t0[k] <= t && t <= c->t1[k]) active[n++] = k;
-    return n;
-}
-
 /* The number of steps for a span of the given length with step *dt: the
    last may be shorter, none is empty. A step too small for the span (more
    than VR_MAX_STEPS, which the parser also refuses) is widened so a ray
@@ -667,33 +654,102 @@ static double step_length(long j, long n, double span, double dt)
     return j == n - 1 ? span - (double)j * dt : dt;
 }
 
+/* One march along a ray: the traversal that every estimator here walks
+   (the camera march, the shadow march, ratio tracking). march_span moves
+   to the next span that holds media; march_next yields the steps of the
+   spans in turn, z_j = a + j dt + xi dz_j with length dz_j. A march made
+   with whole_homogeneous takes a span whose media all have constant density
+   as one step of the span's whole length: its sigma_t is the same
+   everywhere, so that one step sums it exactly. */
+typedef struct {
+    const vr_scene  *s;
+    ray              r;
+    crossing         c;                       /* the media and the span boundaries */
+    int              whole_homogeneous;       /* a constant span is one step */
+    double           dt, xi;                  /* the step and the offset in [0, 1) */
+    uint64_t        *counter;                 /* counts the marched steps; may be NULL */
+    /* the current span, from march_span */
+    int              b;                       /* it runs from breaks[b] to breaks[b + 1] */
+    double           a, end;                  /* its ends (ray parameter) */
+    int              n;                       /* media in it */
+    const vr_object *object[VR_MAX_OBJECTS];  /* their objects, in scene order */
+    int              homogeneous;             /* 1 when all of them are constant */
+    double           step;                    /* dt, widened where the span needs it */
+    long             j, n_steps;              /* the next step and the span's count */
+    /* the current step, from march_next */
+    double           z, dz;                   /* its sample point (ray parameter) and length */
+    long             steps;                   /* steps so far */
+} march;
+
+static void march_begin(march *m, const vr_scene *s, ray r, double t_min, double t_max,
+                        double dt, double xi, int whole_homogeneous, uint64_t *counter)
+{
+    m->s = s;
+    m->r = r;
+    m->dt = dt;
+    m->xi = xi;
+    m->whole_homogeneous = whole_homogeneous;
+    m->counter = counter;
+    m->b = -1;
+    m->j = m->n_steps = m->steps = 0;
+    find_media(s, r, t_min, t_max, &m->c);
+}
+
+/* The next span that holds media (tested at its middle); 0 past the last. */
+static int march_span(march *m)
+{
+    const crossing *c = &m->c;
+    while (++m->b + 1 < c->n_breaks) {
+        double t = c->breaks[m->b] + 0.5 * (c->breaks[m->b + 1] - c->breaks[m->b]);
+        int k;
+        m->a = c->breaks[m->b];
+        m->end = c->breaks[m->b + 1];
+        if (!(m->end - m->a > 0)) continue;
+        m->n = 0;
+        m->homogeneous = 1;
+        for (k = 0; k < c->n; k++)
+            if (c->t0[k] <= t && t <= c->t1[k]) {
+                const vr_object *o = &m->s->objects[c->object[k]];
+                m->object[m->n++] = o;
+                m->homogeneous &= m->s->media[o->medium].density.kind == VR_DENSITY_CONSTANT;
+            }
+        if (m->n == 0) continue;
+        m->step = m->dt;
+        m->j = 0;
+        m->n_steps = m->whole_homogeneous && m->homogeneous ? 1 : step_count(m->end - m->a, &m->step);
+        return 1;
+    }
+    return 0;
+}
+
+/* The next step of the march into m->z and m->dz; 0 past the last. */
+static int march_next(march *m)
+{
+    double span;
+    while (m->j >= m->n_steps)
+        if (!march_span(m)) return 0;
+    span = m->end - m->a;
+    m->dz = step_length(m->j, m->n_steps, span, m->step);
+    m->z = m->a + (double)m->j * m->step + m->xi * m->dz;
+    m->j++;
+    m->steps++;
+    if (m->counter && !(m->whole_homogeneous && m->homogeneous)) (*m->counter)++;
+    return 1;
+}
+
 /* Sum of the extinction coefficients d(x) (sigma_a + sigma_s) of the
-   active media at x, and (optional) each one's density into d. */
-static vr_vec3 extinction_at(const vr_scene *s, const crossing *c, const int *active, int n,
-                             vr_vec3 x, double *d)
+   span's media at x, and (optional) each one's density into d. */
+static vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
 {
     vr_vec3 sigma_t = v3s(0);
     int k;
-    for (k = 0; k < n; k++) {
-        const vr_object *o = &s->objects[c->object[active[k]]];
-        const vr_medium *m = &s->media[o->medium];
-        double dk = density_at(m, o, x);
-        sigma_t = add(sigma_t, scale(add(m->sigma_a, m->sigma_s), dk));
-        if (d) d[k] = dk;
+    for (k = 0; k < m->n; k++) {
+        const vr_medium *med = &m->s->media[m->object[k]->medium];
+        double d_k = density_at(med, m->object[k], x);
+        sigma_t = add(sigma_t, scale(add(med->sigma_a, med->sigma_s), d_k));
+        if (d) d[k] = d_k;
     }
     return sigma_t;
-}
-
-/* 1 when every active medium has constant density: then sigma_t is constant
-   over the span and its optical depth sigma_t L needs no marching (it is
-   what the march would sum, exactly). */
-static int span_is_homogeneous(const vr_scene *s, const crossing *c, const int *active, int n)
-{
-    int k;
-    for (k = 0; k < n; k++)
-        if (s->media[s->objects[c->object[active[k]]].medium].density.kind != VR_DENSITY_CONSTANT)
-            return 0;
-    return 1;
 }
 
 /* Russian roulette for a march (NULL: none). The light a march finds
@@ -751,39 +807,18 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
 static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_max,
                              double dt, double xi, const roulette *rr)
 {
-    crossing c;
-    int active[VR_MAX_OBJECTS];
+    march m;
     vr_vec3 tau = v3s(0);
-    int b;
-    find_media(s, r, t_min, t_max, &c);
-    for (b = 0; b + 1 < c.n_breaks; b++) {
-        double a = c.breaks[b], span = c.breaks[b + 1] - a, step = dt;
-        int n_active = active_media(&c, b, active);
-        long j, n;
-        if (n_active == 0) continue;
-        if (span_is_homogeneous(s, &c, active, n_active)) {
-            /* SOLUTION BEGIN transmittance
-               TODO (lecture: Beer-Lambert): a constant sigma_t over the span
-               adds sigma_t * span to tau (extinction_at gives sigma_t at a point).
-               STUB: (void)span; */
-            tau = add(tau, scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), span));
-            /* SOLUTION END */
-            if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
-            continue;
-        }
-        n = step_count(span, &step);
-        for (j = 0; j < n; j++) {
-            double dz = step_length(j, n, span, step);
-            /* SOLUTION BEGIN transmittance
-               TODO (lecture: the jittered quadrature): step j samples
-               z_j = a + j dt + xi dz_j and adds sigma_t(z_j) dz_j to tau.
-               STUB: (void)dz; (void)xi; */
-            vr_vec3 x = ray_at(r, a + (double)j * step + xi * dz);
-            tau = add(tau, scale(extinction_at(s, &c, active, n_active, x, NULL), dz));
-            /* SOLUTION END */
-            work.shadow_steps++;
-            if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
-        }
+    march_begin(&m, s, r, t_min, t_max, dt, xi, 1, &work.shadow_steps);
+    while (march_next(&m)) {
+        /* SOLUTION BEGIN transmittance
+           TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
+           with z_j = m.z and dz_j = m.dz the step march_next() gives
+           (extinction_at() gives sigma_t at a point, ray_at() the point).
+           STUB: (void)r; */
+        tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
+        /* SOLUTION END */
+        if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
     }
     return tau;
 }
@@ -795,12 +830,12 @@ static double medium_majorant(const vr_medium *m)
     return m->density.bound * max3(add(m->sigma_a, m->sigma_s));
 }
 
-/* The majorant of a span: the sum of its media's majorants. */
-static double span_majorant(const vr_scene *s, const crossing *c, const int *active, int n)
+/* The majorant of the march's span: the sum of its media's majorants. */
+static double span_majorant(const march *m)
 {
     double sigma_bar = 0;
     int k;
-    for (k = 0; k < n; k++) sigma_bar += medium_majorant(&s->media[s->objects[c->object[active[k]]].medium]);
+    for (k = 0; k < m->n; k++) sigma_bar += medium_majorant(&m->s->media[m->object[k]->medium]);
     return sigma_bar;
 }
 
@@ -814,20 +849,16 @@ static double span_majorant(const vr_scene *s, const crossing *c, const int *act
    roulette as in the march (rr->rnd also draws the free paths). */
 static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_max, const roulette *rr)
 {
-    crossing c;
-    int active[VR_MAX_OBJECTS];
+    march m;
     vr_vec3 T = v3s(1);
-    int b;
-    find_media(s, r, t_min, t_max, &c);
-    for (b = 0; b + 1 < c.n_breaks; b++) {
-        double a = c.breaks[b], end = c.breaks[b + 1], sigma_bar, t;
-        int n_active = active_media(&c, b, active);
-        if (n_active == 0) continue;
-        if (span_is_homogeneous(s, &c, active, n_active)) {
-            T = mul(T, vexp(scale(extinction_at(s, &c, active, n_active, ray_at(r, a), NULL), a - end)));
-        } else if ((sigma_bar = span_majorant(s, &c, active, n_active)) > 0) {
-            for (t = a - log(1 - rng_uniform(rr->rnd)) / sigma_bar; t < end; t -= log(1 - rng_uniform(rr->rnd)) / sigma_bar) {
-                vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, ray_at(r, t), NULL);
+    march_begin(&m, s, r, t_min, t_max, 0, 0, 1, NULL);
+    while (march_span(&m)) {
+        double sigma_bar, t;
+        if (m.homogeneous) {
+            T = mul(T, vexp(scale(extinction_at(&m, ray_at(r, m.a), NULL), m.a - m.end)));
+        } else if ((sigma_bar = span_majorant(&m)) > 0) {
+            for (t = m.a - log(1 - rng_uniform(rr->rnd)) / sigma_bar; t < m.end; t -= log(1 - rng_uniform(rr->rnd)) / sigma_bar) {
+                vr_vec3 sigma_t = extinction_at(&m, ray_at(r, t), NULL);
                 T = mul(T, sub(v3s(1), scale(sigma_t, 1 / sigma_bar)));
                 work.shadow_steps++;
                 if (!survives_roulette(&T, rr)) return v3s(0);
@@ -1015,13 +1046,13 @@ static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
    length (the lecture's sigma_s L_s):
      S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2
    T_camera is the camera ray's transmittance up to x (for the roulette). */
-static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *active, int n,
-                             const double *d, vr_vec3 x, vr_vec3 w_camera, double T_camera, rng *rnd)
+static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera,
+                             double T_camera, rng *rnd)
 {
+    const vr_scene *s = m->s;
     vr_vec3 sum = v3s(0);
     int i, k, scatters = 0;
-    for (k = 0; k < n; k++)
-        scatters |= d[k] > 0 && max3(s->media[s->objects[c->object[active[k]]].medium].sigma_s) > 0;
+    for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
     if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
     /* SOLUTION BEGIN in_scattering
        TODO (lecture: in-scattering): S(x) = sum over lights of
@@ -1041,14 +1072,14 @@ static vr_vec3 in_scattering(const vr_scene *s, const crossing *c, const int *ac
         r = max2(dist, LIGHT_MIN_DISTANCE);
         L_i = scale(light->intensity, 1.0 / (r * r));
         if (s->cache)  /* x lies in the first active medium's box: its grid covers x */
-            L_i = mul(L_i, cached_transmittance(&s->cache->grid[c->object[active[0]] * s->cache->n_lights + i], x));
+            L_i = mul(L_i, cached_transmittance(&s->cache->grid[(m->object[0] - s->objects) * s->cache->n_lights + i], x));
         else
             L_i = mul(L_i, shadow_transmittance(s, x, w_light, dist, T_camera, rnd));
         if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
-        for (k = 0; k < n; k++) {
-            const vr_medium *m = &s->media[s->objects[c->object[active[k]]].medium];
-            double f_p = m->g == 0 ? phase_isotropic() : phase_hg(m->g, dot(w_camera, w_light));
-            sigma_s_fp = add(sigma_s_fp, scale(m->sigma_s, d[k] * f_p));
+        for (k = 0; k < m->n; k++) {
+            const vr_medium *med = &s->media[m->object[k]->medium];
+            double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, w_light));
+            sigma_s_fp = add(sigma_s_fp, scale(med->sigma_s, d[k] * f_p));
         }
         sum = add(sum, mul(sigma_s_fp, L_i));
     }
@@ -1087,6 +1118,29 @@ typedef struct {
     double  steps;       /* camera march steps */
 } ray_terms;
 
+/* The emission of the span's media at a point where their densities are
+   d:  e(x) = sum_k d_k e_k  (radiance added per unit length). */
+static vr_vec3 emission_at(const march *m, const double *d)
+{
+    vr_vec3 e = v3s(0);
+    int k;
+    /* SOLUTION BEGIN emission
+       TODO (lecture: emission): e(x) = sum over the span's media of d_k e_k,
+       with d[k] medium k's density here, m->object[k] its object and
+       m->s->media[m->object[k]->medium].emission its e_k.
+       STUB: (void)m; (void)d; (void)k; */
+    for (k = 0; k < m->n; k++) e = add(e, scale(m->s->media[m->object[k]->medium].emission, d[k]));
+    /* SOLUTION END */
+    return e;
+}
+
+/* The step weight of each channel (step_weight); one for grey media. */
+static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
+{
+    if (grey(sigma_t)) return v3s(step_weight(sigma_t.x, dz));
+    return v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
+}
+
 /* March a camera ray through the media between t_min and t_max:
      L = integral T(a, z) [e(z) + S(z)] dz  ~  sum_j T_j [e(z_j) + S(z_j)] w_j
      T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
@@ -1095,59 +1149,35 @@ typedef struct {
 static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t_max,
                                 rng *rnd, ray_terms *out)
 {
-    crossing c;
-    int active[VR_MAX_OBJECTS];
-    double d[VR_MAX_OBJECTS];
+    march m;
+    double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
-    double steps = 0;
     double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
     roulette rr = roulette_of(rnd, 1);
-    int b, k;
-    find_media(s, r, t_min, t_max, &c);
-    for (b = 0; b + 1 < c.n_breaks; b++) {
-        double a = c.breaks[b], span = c.breaks[b + 1] - a, dt = s->march.step;
-        int n_active = active_media(&c, b, active);
-        long j, n;
-        if (n_active == 0) continue;
-        n = step_count(span, &dt);
-        for (j = 0; j < n; j++) {
-            double dz = step_length(j, n, span, dt);
-            vr_vec3 x = ray_at(r, a + (double)j * dt + xi * dz);
-            vr_vec3 sigma_t = extinction_at(s, &c, active, n_active, x, d);
-            vr_vec3 scattered = in_scattering(s, &c, active, n_active, d, x, w_camera, max3(T), rnd), emitted = v3s(0);
-            vr_vec3 w = grey(sigma_t) ? v3s(step_weight(sigma_t.x, dz))
-                                      : v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
-            /* SOLUTION BEGIN emission
-               TODO (lecture: emission): e(z_j) = sum over the active media of
-               d_k e_k (d[k] is medium k's density here), and L_e += T_j e(z_j) w_j.
-               STUB: (void)k; (void)emitted; */
-            for (k = 0; k < n_active; k++) {
-                const vr_object *o = &s->objects[c.object[active[k]]];
-                emitted = add(emitted, scale(s->media[o->medium].emission, d[k]));
-            }
-            L_e = add(L_e, mul(T, mul(emitted, w)));
-            /* SOLUTION END */
-            L_s = add(L_s, mul(T, mul(scattered, w)));
-            /* SOLUTION BEGIN transmittance
-               TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
-               STUB: (void)dz; */
-            T = mul(T, vexp(scale(sigma_t, -dz)));
-            /* SOLUTION END */
-            tau = add(tau, scale(sigma_t, dz));
-            steps++;
-            work.camera_steps++;
-            if (!survives_roulette(&T, &rr)) {
-                T = v3s(0);  /* nothing behind can be seen */
-                goto done;
-            }
+    march_begin(&m, s, r, t_min, t_max, s->march.step, xi, 0, &work.camera_steps);
+    while (march_next(&m)) {
+        vr_vec3 x = ray_at(r, m.z);
+        vr_vec3 sigma_t = extinction_at(&m, x, d);
+        vr_vec3 S = in_scattering(&m, d, x, w_camera, max3(T), rnd);
+        vr_vec3 weight = step_weights(sigma_t, m.dz);
+        L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
+        L_s = add(L_s, mul(T, mul(S, weight)));
+        /* SOLUTION BEGIN transmittance
+           TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
+           STUB: (void)0; */
+        T = mul(T, vexp(scale(sigma_t, -m.dz)));
+        /* SOLUTION END */
+        tau = add(tau, scale(sigma_t, m.dz));  /* for the optical depth AOV */
+        if (!survives_roulette(&T, &rr)) {
+            T = v3s(0);  /* nothing behind can be seen */
+            break;
         }
     }
-done:
     out->emission = L_e;
     out->scattering = L_s;
     out->T_view = T;
     out->tau = tau;
-    out->steps = steps;
+    out->steps = (double)m.steps;
     return add(L_e, L_s);
 }
 
@@ -1902,7 +1932,7 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
         double across = o->shape == VR_SPHERE ? 2 * o->radius : length(sub(o->max, o->min));  /* longest chord */
         double step = s->march.step;
         if (o->medium < 0) continue;
-        /* shadow rays march only varying densities (span_is_homogeneous) */
+        /* shadow rays march only varying densities (a constant span is one step: march_span) */
         camera_steps += across / s->march.step;
         if (s->media[o->medium].density.kind != VR_DENSITY_CONSTANT) {
             /* ratio tracking: about sigma_bar L tentative collisions, like steps of 1 / sigma_bar */

@@ -438,18 +438,18 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
                            "sphere center 0 1 0 radius 0.2 material white\n"
                            "sphere center 0.5 1.5 0 radius 0.1 medium fog\n");
     rng rnd = rng_for_pixel(0, 0);
-    crossing c;
-    int active[1] = {0};
+    march m;
     double d[1] = {1};
     (void)state;
     /* the floor below the blocker is dark; a point beside it is lit */
     assert_rgb_near(shade_surface(s, &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
     assert_true(shade_surface(s, &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     /* in-scattering at a point whose light is blocked is 0 */
-    find_media(s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, &c);
-    assert_int_equal(c.n, 1);
-    assert_rgb_near(in_scattering(s, &c, active, 1, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
-    assert_true(in_scattering(s, &c, active, 1, d, v3(0.5, 1.5, 0), v3(0, 1, 0), 1, &rnd).x > 0);
+    march_begin(&m, s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0, NULL);
+    assert_true(march_span(&m));
+    assert_int_equal(m.n, 1);
+    assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
+    assert_true(in_scattering(&m, d, v3(0.5, 1.5, 0), v3(0, 1, 0), 1, &rnd).x > 0);
     vr_scene_free(s);
 }
 
