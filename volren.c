@@ -667,7 +667,6 @@ typedef struct {
     crossing         c;                       /* the media and the span boundaries */
     int              whole_homogeneous;       /* a constant span is one step */
     double           dt, xi;                  /* the step and the offset in [0, 1) */
-    uint64_t        *counter;                 /* counts the marched steps; may be NULL */
     /* the current span, from march_span */
     int              b;                       /* it runs from breaks[b] to breaks[b + 1] */
     double           a, end;                  /* its ends (ray parameter) */
@@ -676,20 +675,20 @@ typedef struct {
     int              homogeneous;             /* 1 when all of them are constant */
     double           step;                    /* dt, widened where the span needs it */
     long             j, n_steps;              /* the next step and the span's count */
+    int              marched;                 /* 0 for a constant span taken whole */
     /* the current step, from march_next */
     double           z, dz;                   /* its sample point (ray parameter) and length */
-    long             steps;                   /* steps so far */
+    long             steps;                   /* steps marched so far (a whole span is none) */
 } march;
 
 static void march_begin(march *m, const vr_scene *s, ray r, double t_min, double t_max,
-                        double dt, double xi, int whole_homogeneous, uint64_t *counter)
+                        double dt, double xi, int whole_homogeneous)
 {
     m->s = s;
     m->r = r;
     m->dt = dt;
     m->xi = xi;
     m->whole_homogeneous = whole_homogeneous;
-    m->counter = counter;
     m->b = -1;
     m->j = m->n_steps = m->steps = 0;
     find_media(s, r, t_min, t_max, &m->c);
@@ -717,23 +716,22 @@ static int march_span(march *m)
         m->step = m->dt;
         m->j = 0;
         m->n_steps = m->whole_homogeneous && m->homogeneous ? 1 : step_count(m->end - m->a, &m->step);
+        m->marched = !(m->whole_homogeneous && m->homogeneous);  /* a whole span is no marched step */
         return 1;
     }
     return 0;
 }
 
-/* The next step of the march into m->z and m->dz; 0 past the last. */
-static int march_next(march *m)
+/* The next step of the march into m->z and m->dz; 0 past the last.
+   (inline: it runs once a step, and a call would cost more than its body) */
+static inline int march_next(march *m)
 {
-    double span;
     while (m->j >= m->n_steps)
         if (!march_span(m)) return 0;
-    span = m->end - m->a;
-    m->dz = step_length(m->j, m->n_steps, span, m->step);
+    m->dz = step_length(m->j, m->n_steps, m->end - m->a, m->step);
     m->z = m->a + (double)m->j * m->step + m->xi * m->dz;
     m->j++;
-    m->steps++;
-    if (m->counter && !(m->whole_homogeneous && m->homogeneous)) (*m->counter)++;
+    m->steps += m->marched;
     return 1;
 }
 
@@ -809,7 +807,7 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
 {
     march m;
     vr_vec3 tau = v3s(0);
-    march_begin(&m, s, r, t_min, t_max, dt, xi, 1, &work.shadow_steps);
+    march_begin(&m, s, r, t_min, t_max, dt, xi, 1);
     while (march_next(&m)) {
         /* SOLUTION BEGIN transmittance
            TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
@@ -818,8 +816,12 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
            STUB: (void)r; */
         tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
         /* SOLUTION END */
-        if (rr && !tau_survives_roulette(&tau, rr)) return v3s(INFINITY);
+        if (rr && !tau_survives_roulette(&tau, rr)) {
+            tau = v3s(INFINITY);
+            break;
+        }
     }
+    work.shadow_steps += (uint64_t)m.steps;
     return tau;
 }
 
@@ -851,7 +853,7 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
 {
     march m;
     vr_vec3 T = v3s(1);
-    march_begin(&m, s, r, t_min, t_max, 0, 0, 1, NULL);
+    march_begin(&m, s, r, t_min, t_max, 0, 0, 1);
     while (march_span(&m)) {
         double sigma_bar, t;
         if (m.homogeneous) {
@@ -1154,7 +1156,7 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
     double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
     roulette rr = roulette_of(rnd, 1);
-    march_begin(&m, s, r, t_min, t_max, s->march.step, xi, 0, &work.camera_steps);
+    march_begin(&m, s, r, t_min, t_max, s->march.step, xi, 0);
     while (march_next(&m)) {
         vr_vec3 x = ray_at(r, m.z);
         vr_vec3 sigma_t = extinction_at(&m, x, d);
@@ -1178,6 +1180,7 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
     out->T_view = T;
     out->tau = tau;
     out->steps = (double)m.steps;
+    work.camera_steps += (uint64_t)m.steps;
     return add(L_e, L_s);
 }
 

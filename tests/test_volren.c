@@ -445,7 +445,7 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
     assert_rgb_near(shade_surface(s, &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
     assert_true(shade_surface(s, &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     /* in-scattering at a point whose light is blocked is 0 */
-    march_begin(&m, s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0, NULL);
+    march_begin(&m, s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0);
     assert_true(march_span(&m));
     assert_int_equal(m.n, 1);
     assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
