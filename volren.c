@@ -8,6 +8,7 @@
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
      >>density     media and their density fields d(x), voxel grids (and >>stats)
+     >>lanes       the fast noise: the same fBm, four octaves at once (beyond the lecture)
      >>phase       isotropic and Henyey-Greenstein phase functions
      >>march       transmittance, the jittered quadrature, Russian roulette
      >>cache       the light cache: shadow transmittance on a grid
@@ -87,10 +88,13 @@
 #define VR_SIMD_CLONES
 #endif
 
+/* VR_UNUSED: a function that a build may not call (the tests do). */
 #if defined(__GNUC__)
 #define VR_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
+#define VR_UNUSED __attribute__((unused))
 #else
 #define VR_PRINTF(fmt, args)
+#define VR_UNUSED
 #endif
 
 /* ======================================================================
@@ -354,90 +358,54 @@ static double lerp(double a, double b, double t) { return a + t * (b - a); }
 #define NOISE_PERIOD 32768.0
 static double noise_wrap(double x) { return fabs(x) < NOISE_PERIOD ? x : fmod(x, NOISE_PERIOD); }
 
-/* Gradient noise in about [-1, 1], 0 at every lattice point: the gradients
-   of the cell's 8 corners, dotted with the offsets from them, blended with
-   the fade weights (trilinear interpolation).
-   fBm's octaves are independent noises, so they are computed side by side,
-   NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
-   seed[l]. The loops do the same branch-free arithmetic in each lane, which
-   the compiler turns into SIMD instructions (-O3): four octaves cost little
-   more than one. */
-#define NOISE_LANES 4
-
-/* A memo of the corner hashes of the cells the last lookup fell in, one
-   per thread and per group of seeds. A march's next step is most often in
-   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
-   in 5), and then the 14 hashes a lane are not needed. It changes nothing
-   but the time: noise_memo_should_not_change_the_noise. */
-typedef struct {
-    int      filled;                          /* 0 until the first lookup */
-    uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
-    uint32_t cell[3][NOISE_LANES];
-    uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
-} noise_memo;
-#define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
-static noise_memo memo[NOISE_MEMOS];
-#pragma omp threadprivate(memo)
-
-VR_SIMD_CLONES
-static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
-                                 const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
+/* Gradient noise in about [-1, 1], 0 at every lattice point (Perlin's
+   improved noise), of p scaled by frequency with the given seed: the
+   lattice cell around the point, the gradients of its 8 corners dotted with
+   the offsets from them, blended with the fade weights (trilinear
+   interpolation). The offsets are floats: enough for a value in [-1, 1],
+   and what the lanes of the fast noise compute in (>>lanes). */
+static float gradient_noise(vr_vec3 p, double frequency, uint32_t seed)
 {
-    noise_memo *m = &memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
-    uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
-    float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
-    uint32_t changed = !m->filled;
-    int a, k, l;
+    uint32_t cell[3];  /* the lattice corner of the point's cell */
+    float offset[3];   /* the point's offset from it, in [0, 1) */
+    float c[8], u, v, w;
+    int a, k;
     for (a = 0; a < 3; a++) {
-        double pa = noise_wrap(axis(p, a));
-        for (l = 0; l < NOISE_LANES; l++) {
-            double x = pa * frequency[l], corner = floor(x);
-            cell[a][l] = (uint32_t)(int32_t)corner;
-            offset[a][l] = (float)(x - corner);
-        }
+        double x = noise_wrap(axis(p, a)) * frequency, corner = floor(x);
+        cell[a] = (uint32_t)(int32_t)corner;
+        offset[a] = (float)(x - corner);
     }
-    for (l = 0; l < NOISE_LANES; l++)
-        changed |= (m->seed[l] ^ seed[l]) | (m->cell[0][l] ^ cell[0][l]) | (m->cell[1][l] ^ cell[1][l]) |
-                   (m->cell[2][l] ^ cell[2][l]);
-    if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
-        for (l = 0; l < NOISE_LANES; l++) {
-            uint32_t hx[2], hxy[4];  /* the x and the x, y steps the corners share */
-            hx[0] = hash_x(seed[l], cell[0][l]);
-            hx[1] = hash_x(seed[l], cell[0][l] + 1);
-            for (k = 0; k < 4; k++) hxy[k] = hash_xy(hx[k & 1], cell[1][l] + (k >> 1));
-            for (k = 0; k < 8; k++) m->hash[k][l] = hash_xyz(hxy[k & 3], cell[2][l] + (k >> 2));
-            m->seed[l] = seed[l];
-            for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
-        }
-        m->filled = 1;
+    for (k = 0; k < 8; k++) {  /* corner k is +1 along axis a where bit a of k is set */
+        uint32_t h = hash_xyz(hash_xy(hash_x(seed, cell[0] + (k & 1)), cell[1] + (k >> 1 & 1)), cell[2] + (k >> 2));
+        c[k] = gradient_dot(h, offset[0] - (k & 1), offset[1] - (k >> 1 & 1), offset[2] - (k >> 2));
     }
-    for (l = 0; l < NOISE_LANES; l++) {
-        float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
-        float u = fade(x), v = fade(y), w = fade(z);
-        for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
-        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
-                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
-    }
+    u = fade(offset[0]), v = fade(offset[1]), w = fade(offset[2]);
+    return lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
+                 lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
 }
 
 /* fBm(p) = sum_k 2^-k noise_k(2^k p) / sum_k 2^-k over k < octaves, where
    octave k's noise has seed + k: detail at every scale, still in about
-   [-1, 1]. Lanes past the last octave compute a value nobody adds. */
-static double fbm(vr_vec3 p, int octaves, uint32_t seed)
+   [-1, 1]. */
+VR_UNUSED static double fbm(vr_vec3 p, int octaves, uint32_t seed)
 {
-    static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
-        1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
-    double sum = 0, amplitude = 1;
-    uint32_t seeds[NOISE_LANES];
-    float noise[NOISE_LANES];
-    int k, l;
-    for (k = 0; k < octaves; k += NOISE_LANES) {
-        for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
-        gradient_noise_lanes(p, frequency + k, seeds, noise);
-        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
-    }
+    double sum = 0, amplitude = 1, frequency = 1;
+    int k;
+    for (k = 0; k < octaves; k++, amplitude *= 0.5, frequency *= 2)
+        sum += amplitude * gradient_noise(p, frequency, seed + (uint32_t)k);
     return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
 }
+
+/* The renderer takes its fBm from fbm_lanes() (>>lanes, beyond the
+   lecture): the same values as fbm(), bit for bit
+   (lanes_should_equal_the_plain_noise), four octaves at a time. Building
+   with -DVR_PLAIN_NOISE renders with fbm() itself, the same images, slower. */
+#ifdef VR_PLAIN_NOISE
+#define FBM(p, octaves, seed) fbm(p, octaves, seed)
+#else
+static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed);
+#define FBM(p, octaves, seed) fbm_lanes(p, octaves, seed)
+#endif
 
 /* A rising plume in the object's box, in coordinates u = p / h (h = half
    extents, so u is in [-1, 1]^3, y up) and height t = (u_y + 1) / 2:
@@ -450,13 +418,13 @@ static double plume_profile(const vr_density *d, const vr_object *o, vr_vec3 p)
     vr_vec3 half = scale(sub(o->max, o->min), 0.5);
     vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, d->scale);
     double t = 0.5 * (u.y + 1), radius = 0.15 + 0.6 * t, r2, across, detail;
-    double swirl_x = 0.5 * t * fbm(scale(q, 0.5), d->octaves, d->seed + 101);
-    double swirl_z = 0.5 * t * fbm(scale(q, 0.5), d->octaves, d->seed + 202);
+    double swirl_x = 0.5 * t * FBM(scale(q, 0.5), d->octaves, d->seed + 101);
+    double swirl_z = 0.5 * t * FBM(scale(q, 0.5), d->octaves, d->seed + 202);
     if (t <= 0 || t >= 1) return 0;
     r2 = ((u.x - swirl_x) * (u.x - swirl_x) + (u.z - swirl_z) * (u.z - swirl_z)) / (radius * radius);
     if (r2 >= 1) return 0;
     across = (1 - r2) * (1 - r2);
-    detail = 1 + d->amplitude * fbm(q, d->octaves, d->seed);
+    detail = 1 + d->amplitude * FBM(q, d->octaves, d->seed);
     return detail <= 0 ? 0 : across * fmin(1, t / 0.08) * sqrt(1 - t) * detail;
 }
 
@@ -520,7 +488,7 @@ static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        value = fbm(scale(p, d->scale), d->octaves, d->seed);
+        value = FBM(scale(p, d->scale), d->octaves, d->seed);
         if (d->fade) {
             double f = puff_profile(o, p);
             value = (1 + d->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
@@ -558,6 +526,94 @@ static double density_bound(const vr_density *d)
         return 1;  /* constant and puff */
     }
 }
+
+/* ======================================================================
+   >>lanes  The fast noise (beyond the lecture): gradient_noise() of many
+   octaves at once, with a memo of the lattice hashes. fBm's octaves are
+   independent noises, so they are computed side by side,
+   NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
+   seed[l]. The loops do the same branch-free arithmetic in each lane, which
+   the compiler turns into SIMD instructions (-O3): four octaves cost little
+   more than one. Each lane does exactly what gradient_noise() does, in the
+   same order, so the values are the same bit for bit.
+   ====================================================================== */
+#ifndef VR_PLAIN_NOISE  /* the whole section */
+#define NOISE_LANES 4
+
+/* A memo of the corner hashes of the cells the last lookup fell in, one
+   per thread and per group of seeds. A march's next step is most often in
+   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
+   in 5), and then the 14 hashes a lane are not needed. It changes nothing
+   but the time: noise_memo_should_not_change_the_noise. */
+typedef struct {
+    int      filled;                          /* 0 until the first lookup */
+    uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
+    uint32_t cell[3][NOISE_LANES];
+    uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
+} noise_memo;
+#define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
+static noise_memo memo[NOISE_MEMOS];
+#pragma omp threadprivate(memo)
+
+VR_SIMD_CLONES
+static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
+                                 const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
+{
+    noise_memo *m = &memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
+    uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
+    float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
+    uint32_t changed = !m->filled;
+    int a, k, l;
+    for (a = 0; a < 3; a++) {
+        double pa = noise_wrap(axis(p, a));
+        for (l = 0; l < NOISE_LANES; l++) {
+            double x = pa * frequency[l], corner = floor(x);
+            cell[a][l] = (uint32_t)(int32_t)corner;
+            offset[a][l] = (float)(x - corner);
+        }
+    }
+    for (l = 0; l < NOISE_LANES; l++)
+        changed |= (m->seed[l] ^ seed[l]) | (m->cell[0][l] ^ cell[0][l]) | (m->cell[1][l] ^ cell[1][l]) |
+                   (m->cell[2][l] ^ cell[2][l]);
+    if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
+        for (l = 0; l < NOISE_LANES; l++) {
+            uint32_t hx[2], hxy[4];  /* the x and the x, y steps the corners share */
+            hx[0] = hash_x(seed[l], cell[0][l]);
+            hx[1] = hash_x(seed[l], cell[0][l] + 1);
+            for (k = 0; k < 4; k++) hxy[k] = hash_xy(hx[k & 1], cell[1][l] + (k >> 1));
+            for (k = 0; k < 8; k++) m->hash[k][l] = hash_xyz(hxy[k & 3], cell[2][l] + (k >> 2));
+            m->seed[l] = seed[l];
+            for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
+        }
+        m->filled = 1;
+    }
+    for (l = 0; l < NOISE_LANES; l++) {
+        float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
+        float u = fade(x), v = fade(y), w = fade(z);
+        for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
+        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
+                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
+    }
+}
+
+/* fbm(), its octaves NOISE_LANES at a time. Lanes past the last octave
+   compute a value nobody adds. */
+static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed)
+{
+    static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
+        1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
+    double sum = 0, amplitude = 1;
+    uint32_t seeds[NOISE_LANES];
+    float noise[NOISE_LANES];
+    int k, l;
+    for (k = 0; k < octaves; k += NOISE_LANES) {
+        for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
+        gradient_noise_lanes(p, frequency + k, seeds, noise);
+        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
+    }
+    return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
+}
+#endif  /* VR_PLAIN_NOISE */
 
 /* ======================================================================
    >>phase  Both directions point away from the scattering point:

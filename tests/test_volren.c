@@ -897,6 +897,29 @@ static void noise_should_be_isotropic(void **state)
     for (a = 0; a < 3; a++) assert_near(slope2[a] / mean, 1, 0.03);
 }
 
+/* The fast noise (>>lanes) against the plain one that the lecture's part
+   reads: at 10^6 random points, half near the origin and half out to
+   +-40000 (past the noise's period, 2^15, so the wrap is crossed), with 1
+   to VR_MAX_OCTAVES octaves and random seeds, equal bit for bit. */
+static void lanes_should_equal_the_plain_noise(void **state)
+{
+    rng rnd = rng_for_pixel(5, 6);
+    long i;
+    (void)state;
+    for (i = 0; i < 1000000; i++) {
+        double range = i % 2 ? 8 : 80000, plain, lanes;
+        vr_vec3 p = v3((rng_uniform(&rnd) - 0.5) * range, (rng_uniform(&rnd) - 0.5) * range,
+                       (rng_uniform(&rnd) - 0.5) * range);
+        int octaves = 1 + (int)(rng_uniform(&rnd) * VR_MAX_OCTAVES);
+        uint32_t seed = (uint32_t)rng_next(&rnd);
+        plain = fbm(p, octaves, seed);
+        lanes = fbm_lanes(p, octaves, seed);
+        if (memcmp(&plain, &lanes, sizeof plain) != 0)
+            fail_msg("point %ld (%g %g %g), %d octaves, seed %u: fbm %.17g, fbm_lanes %.17g", i, p.x, p.y, p.z,
+                     octaves, seed, plain, lanes);
+    }
+}
+
 static void noise_memo_should_not_change_the_noise(void **state)
 {
     /* Along a line in small steps, the noise with the memo as the last
@@ -1944,6 +1967,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(thread_count_should_not_change_the_image),
         cmocka_unit_test(seed_should_select_the_noise),
         cmocka_unit_test(noise_should_be_isotropic),
+        cmocka_unit_test(lanes_should_equal_the_plain_noise),
         cmocka_unit_test(noise_memo_should_not_change_the_noise),
         cmocka_unit_test(render_should_stop_when_cancelled),
         cmocka_unit_test(extreme_but_legal_scenes_should_render_finite_images),
