@@ -3,7 +3,7 @@
    here that implements it.
 
    Contents, in the order a student learns them (grep for the tag):
-     >>config      constants, each with its reason
+     >>config      constants, each with its reason; how errors are filled
      >>vec         vector math
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
@@ -66,6 +66,70 @@
 #else
 #define VR_PRINTF(fmt, args)
 #endif
+
+/* Errors: every call that fails fills the caller's vr_error through these. */
+
+/* Bytes of one piece of quoted input in a message, "..." and NUL included:
+   a whole name (VR_MAX_NAME characters) fits, and two quotes leave room in
+   vr_error's message for the rest, the hint that says how to fix it. */
+#define QUOTE_SIZE 96
+
+/* Bytes a message shows for input byte c: itself, or 4 for \xNN. */
+static size_t shown_width(unsigned char c) { return c >= 0x20 && c <= 0x7e ? 1 : 4; }
+
+/* Input text as a message shows it: printable ASCII (0x20..0x7e) as it is,
+   any other byte as \xNN, so that a scene or an argument of binary garbage
+   cannot send control bytes or terminal escape sequences to the terminal
+   that shows the message. The result fits in size (>= 4) bytes: text that
+   does not fit is cut and ends in "...", so that a long token cannot crowd
+   the rest out of the message. Writes to buf and returns it. */
+static const char *printable(const char *text, char *buf, size_t size)
+{
+    static const char hex[] = "0123456789abcdef";
+    const unsigned char *c;
+    size_t n = 0, shown = 0, room;
+    for (c = (const unsigned char *)text; *c; c++) shown += shown_width(*c);
+    room = shown < size ? size - 1 : size - 4;  /* cut: room for "..." */
+    for (c = (const unsigned char *)text; *c && n + shown_width(*c) <= room; c++) {
+        if (shown_width(*c) == 1) {
+            buf[n++] = (char)*c;
+        } else {
+            buf[n++] = '\\';
+            buf[n++] = 'x';
+            buf[n++] = hex[*c >> 4];
+            buf[n++] = hex[*c & 15];
+        }
+    }
+    if (*c) {
+        memcpy(buf + n, "...", 3);
+        n += 3;
+    }
+    buf[n] = '\0';
+    return buf;
+}
+
+/* Fills err (NULL: nothing to fill); the file name is shown printable. The
+   callers quote input text through printable(), so all of it is. */
+static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
+{
+    if (!err) return;
+    printable(file ? file : "", err->file, sizeof err->file);
+    err->line = line;
+    vsnprintf(err->message, sizeof err->message, fmt, ap);
+}
+
+/* An error about a whole file, or about no file (file NULL), with no line:
+   fills err, returns status. */
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+    VR_PRINTF(4, 5);
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    set_error(err, file, 0, fmt, ap);
+    va_end(ap);
+    return status;
+}
 
 /* ======================================================================
    >>vec
@@ -1306,14 +1370,6 @@ typedef struct {
     vr_error   *err;
 } parser;
 
-static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
-{
-    if (!err) return;
-    snprintf(err->file, sizeof err->file, "%s", file ? file : "");
-    err->line = line;
-    vsnprintf(err->message, sizeof err->message, fmt, ap);
-}
-
 static vr_status fail(parser *p, const char *fmt, ...) VR_PRINTF(2, 3);
 static vr_status fail(parser *p, const char *fmt, ...)
 {
@@ -1322,18 +1378,6 @@ static vr_status fail(parser *p, const char *fmt, ...)
     set_error(p->err, p->file, p->line, fmt, ap);
     va_end(ap);
     return VR_ERR_SCENE;
-}
-
-/* An error about a whole file (no line): fills err, returns status. */
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-    VR_PRINTF(4, 5);
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    set_error(err, file, 0, fmt, ap);
-    va_end(ap);
-    return status;
 }
 
 /* Levenshtein distance of two short words, for "did you mean" hints. */
@@ -1438,7 +1482,7 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
 {
     const char *names[16];
     const attr_spec *last = NULL;  /* the attribute read before, for "extra value" */
-    char hint[96];
+    char hint[96], q[QUOTE_SIZE];
     int i = first, k, v, code;
     for (k = 0; k < nspec; k++) {
         names[k] = spec[k].name;
@@ -1451,14 +1495,15 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
         k = attr_index(spec, nspec, tok[i]);
         a = k >= 0 ? &spec[k] : NULL;
         if (!a && last && parse_number(tok[i], &number) == NUMBER_OK)
-            return fail(p, "extra value '%s': '%s' takes %s", tok[i], last->name, last->hint);
+            return fail(p, "extra value '%s': '%s' takes %s", printable(tok[i], q, sizeof q), last->name,
+                        last->hint);
         if (!a) {
             char list[256] = "";
             for (k = 0; k < nspec; k++) {
                 strcat(list, " ");
                 strcat(list, spec[k].name);
             }
-            return fail(p, "unknown attribute '%s' for '%s'%s; it takes:%s", tok[i], stmt,
+            return fail(p, "unknown attribute '%s' for '%s'%s; it takes:%s", printable(tok[i], q, sizeof q), stmt,
                         suggest(tok[i], names, nspec, hint, sizeof hint), list);
         }
         if (val[k].seen)
@@ -1479,9 +1524,11 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
                     val[k].file = tok[++i];
                 }
             } else if ((code = parse_number(tok[i], &val[k].num[v])) != NUMBER_OK) {
-                return fail(p, "'%s' needs %s: '%s' %s", a->name, a->hint, tok[i], number_problem(code));
+                return fail(p, "'%s' needs %s: '%s' %s", a->name, a->hint, printable(tok[i], q, sizeof q),
+                            number_problem(code));
             } else if (a->kind == INTEGER && val[k].num[v] != floor(val[k].num[v])) {
-                return fail(p, "'%s' needs %s: '%s' is not a whole number", a->name, a->hint, tok[i]);
+                return fail(p, "'%s' needs %s: '%s' is not a whole number", a->name, a->hint,
+                            printable(tok[i], q, sizeof q));
             }
         }
     }
@@ -1492,14 +1539,15 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
 static vr_status parse_positional(parser *p, char **tok, int ntok, int count, int integer,
                                   const char *usage, double *out)
 {
+    char q[QUOTE_SIZE];
     int v, code;
     if (ntok - 1 != count)
         return fail(p, "'%s' takes %d value%s: %s", tok[0], count, count == 1 ? "" : "s", usage);
     for (v = 0; v < count; v++) {
         if ((code = parse_number(tok[1 + v], &out[v])) != NUMBER_OK)
-            return fail(p, "'%s' %s (%s)", tok[1 + v], number_problem(code), usage);
+            return fail(p, "'%s' %s (%s)", printable(tok[1 + v], q, sizeof q), number_problem(code), usage);
         if (integer && out[v] != floor(out[v]))
-            return fail(p, "'%s' is not a whole number (%s)", tok[1 + v], usage);
+            return fail(p, "'%s' is not a whole number (%s)", printable(tok[1 + v], q, sizeof q), usage);
     }
     return VR_OK;
 }
@@ -1510,12 +1558,17 @@ static int negative(vr_vec3 v) { return v.x < 0 || v.y < 0 || v.z < 0; }
 static vr_status valid_name(parser *p, const char *stmt, const char *name)
 {
     size_t i, n = strlen(name);
+    char q[QUOTE_SIZE], bad[2], shown[8];
     if (n == 0 || n > VR_MAX_NAME || !(isalpha((unsigned char)name[0]) || name[0] == '_'))
         return fail(p, "'%s' needs a name first: a letter or '_', then letters, digits, '_' or '-' "
                        "(at most %d characters)", stmt, VR_MAX_NAME);
     for (i = 1; i < n; i++)
-        if (!(isalnum((unsigned char)name[i]) || name[i] == '_' || name[i] == '-'))
-            return fail(p, "name '%s' has the character '%c'; use letters, digits, '_' or '-'", name, name[i]);
+        if (!(isalnum((unsigned char)name[i]) || name[i] == '_' || name[i] == '-')) {
+            bad[0] = name[i];
+            bad[1] = '\0';
+            return fail(p, "name '%s' has the character '%s'; use letters, digits, '_' or '-'",
+                        printable(name, q, sizeof q), printable(bad, shown, sizeof shown));
+        }
     return VR_OK;
 }
 
@@ -1556,9 +1609,10 @@ static const attr_spec box_spec[] = {
 
 static vr_status on_off(parser *p, const char *attr, const char *word, int *out)
 {
+    char q[QUOTE_SIZE];
     if (strcmp(word, "on") == 0) { *out = 1; return VR_OK; }
     if (strcmp(word, "off") == 0) { *out = 0; return VR_OK; }
-    return fail(p, "'%s' is 'on' or 'off', not '%s'", attr, word);
+    return fail(p, "'%s' is 'on' or 'off', not '%s'", attr, printable(word, q, sizeof q));
 }
 
 static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
@@ -1587,6 +1641,7 @@ static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
 static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
 {
     attr_value v[COUNT(march_spec)];
+    char q[QUOTE_SIZE];
     vr_status st = parse_attrs(p, "march", tok, 1, ntok, march_spec, COUNT(march_spec), v);
     if (st) return st;
     if (v[3].seen && !(v[3].num[0] == 0 || (v[3].num[0] >= 2 && v[3].num[0] <= VR_MAX_CACHE_RES)))
@@ -1598,7 +1653,8 @@ static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
     if (v[4].seen) {
         if (strcmp(v[4].word, "ratio") == 0) s->march.ratio = 1;
         else if (strcmp(v[4].word, "quadrature") == 0) s->march.ratio = 0;
-        else return fail(p, "march 'transmittance' is 'quadrature' or 'ratio', not '%s'", v[4].word);
+        else return fail(p, "march 'transmittance' is 'quadrature' or 'ratio', not '%s'",
+                         printable(v[4].word, q, sizeof q));
     }
     if (!(s->march.step > 0) || !(s->march.shadow_step > 0))
         return fail(p, "march 'step' and 'shadow_step' must be greater than 0 (defaults %g and %g)",
@@ -1664,7 +1720,7 @@ static vr_status parse_material(parser *p, vr_scene *s, char **tok, int ntok)
    is found next to the scene file. */
 static vr_status load_grid(parser *p, const char *file, vr_density *d)
 {
-    char path[4096];
+    char path[4096], q[QUOTE_SIZE];
     const char *slash = strrchr(p->file, '/');
     vr_error err;
     vr_status st;
@@ -1672,7 +1728,7 @@ static vr_status load_grid(parser *p, const char *file, vr_density *d)
     else snprintf(path, sizeof path, "%.*s/%s", (int)(slash - p->file), p->file, file);
     st = vr_grid_read(path, d->grid_size, &d->grid, &err);
     if (st == VR_ERR_NOMEM) return st;
-    if (st) return fail(p, "grid %s: %s%s", path, err.message,
+    if (st) return fail(p, "grid %s: %s%s", printable(path, q, sizeof q), err.message,
                         st == VR_ERR_IO ? " (the example grids are made by 'make scenes')" : "");
     return VR_OK;
 }
@@ -1682,6 +1738,7 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     attr_value v[COUNT(medium_spec)];
     vr_medium m;
     vr_density *d = &m.density;
+    char q[QUOTE_SIZE];
     int index, k;
     vr_status st;
     if ((st = new_named(p, s, tok, ntok, 1, &index))) return st;
@@ -1709,7 +1766,8 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
         else if (strcmp(kind, "grid") == 0) d->kind = VR_DENSITY_GRID;
         else if (strcmp(kind, "plume") == 0) d->kind = VR_DENSITY_PLUME;
         else if (strcmp(kind, "constant") != 0)
-            return fail(p, "unknown density '%s'; use constant, puff, noise, plume or grid FILE", kind);
+            return fail(p, "unknown density '%s'; use constant, puff, noise, plume or grid FILE",
+                        printable(kind, q, sizeof q));
     }
     for (k = M_SCALE; k <= M_FADE; k++)  /* noise takes them all, plume all but fade, grid a scale */
         if (v[k].seen && d->kind != VR_DENSITY_NOISE && !(d->kind == VR_DENSITY_PLUME && k != M_FADE) &&
@@ -1747,6 +1805,7 @@ static vr_status parse_object(parser *p, vr_scene *s, char **tok, int ntok)
     attr_value v[4];
     vr_object o;
     vr_status st;
+    char q[QUOTE_SIZE];
     memset(&o, 0, sizeof o);
     if ((st = parse_attrs(p, tok[0], tok, 1, ntok, is_sphere ? sphere_spec : box_spec, 4, v))) return st;
     if (!v[0].seen || !v[1].seen)
@@ -1775,10 +1834,10 @@ static vr_status parse_object(parser *p, vr_scene *s, char **tok, int ntok)
     o.medium = v[3].seen ? find_named(s, 1, v[3].word) : -1;
     if (v[2].seen && o.material < 0)
         return fail(p, "undefined material '%s'; define it on a line above: 'material %s diffuse R G B'",
-                    v[2].word, v[2].word);
+                    printable(v[2].word, q, sizeof q), q);
     if (v[3].seen && o.medium < 0)
         return fail(p, "undefined medium '%s'; define it on a line above: 'medium %s sigma_a ... sigma_s ...'",
-                    v[3].word, v[3].word);
+                    printable(v[3].word, q, sizeof q), q);
     if (s->n_objects == VR_MAX_OBJECTS) return fail(p, "too many objects (at most %d)", VR_MAX_OBJECTS);
     s->objects[s->n_objects++] = o;
     return VR_OK;
@@ -1807,7 +1866,7 @@ enum { K_IMAGE, K_SPP, K_CAMERA, K_BACKGROUND, K_MARCH, K_LIGHT, K_MATERIAL, K_M
 static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, int *first_line)
 {
     double num[3];
-    char hint[96];
+    char hint[96], q[QUOTE_SIZE];
     int k;
     vr_status st;
     for (k = 0; k < COUNT(keywords); k++)
@@ -1815,7 +1874,7 @@ static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, i
     if (k == COUNT(keywords))
         return fail(p, "unknown keyword '%s'%s; a line starts with one of: image spp camera "
                        "background march light material medium sphere box",
-                    tok[0], suggest(tok[0], keywords, COUNT(keywords), hint, sizeof hint));
+                    printable(tok[0], q, sizeof q), suggest(tok[0], keywords, COUNT(keywords), hint, sizeof hint));
     if (k <= K_MARCH) {  /* these describe the whole scene: once each */
         if (first_line[k]) return fail(p, "second '%s' line (the first is line %d)", tok[0], first_line[k]);
         first_line[k] = p->line;

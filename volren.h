@@ -40,7 +40,10 @@
    out-parameters that are left untouched on failure. Scene and I/O errors
    also fill a caller-supplied vr_error with the file, the line (0 when none
    applies) and a one-line message that says how to fix the problem;
-   vr_error_print() prints it as "FILE:LINE: message". No global error state.
+   vr_error_print() prints it as "FILE:LINE: message". A message shows the
+   input it quotes (and the file name) as printable ASCII, any other byte
+   as \xNN, so that no input can send escape sequences to a terminal. No
+   global error state.
 
    MEMORY
    vr_scene_load/vr_scene_parse allocate the scene: free it with
@@ -95,9 +98,10 @@
 typedef enum { VR_STATUS_LIST(VR_STATUS_ENUM) VR_STATUS_COUNT } vr_status;
 #undef VR_STATUS_ENUM
 
-/* Where and why something failed; filled only when a call fails. */
+/* Where and why something failed; filled only when a call fails. Both
+   strings are printable ASCII (0x20..0x7e): other bytes show as \xNN. */
 typedef struct {
-    char file[256];     /* scene or image path ("" when none) */
+    char file[256];     /* scene or image path as shown ("" when none) */
     int  line;          /* 1-based scene line, 0 when not about a line */
     char message[512];  /* one line, no trailing newline */
 } vr_error;

@@ -9,9 +9,17 @@ static vr_vec3 radiance(const vr_scene *s, ray r, rng *rnd)
     return radiance_terms(s, r, rnd, &t);
 }
 
+/* 1 when text holds printable ASCII only (0x20..0x7e), as every message must. */
+static int all_printable(const char *text)
+{
+    for (; *text; text++)
+        if (!(*text >= 0x20 && *text <= 0x7e)) return 0;
+    return 1;
+}
+
 /* 1 when bytes parse into a scene the renderer can trust (one sample of
    its centre pixel is finite and >= 0), or are refused as a scene error
-   with a message and no scene; 0 for anything else (a parser bug). */
+   with a printable message and no scene; 0 for anything else (a parser bug). */
 static int scene_input_ok(const char *bytes, size_t size)
 {
     vr_scene *s = NULL;
@@ -20,7 +28,8 @@ static int scene_input_ok(const char *bytes, size_t size)
     int ok = 1;
     err.message[0] = '\0';
     st = vr_scene_parse(bytes, (long)size, "fuzz.scene", &s, &err);
-    if (st != VR_OK) return st == VR_ERR_SCENE && err.message[0] != '\0' && s == NULL;
+    if (st != VR_OK)
+        return st == VR_ERR_SCENE && err.message[0] != '\0' && all_printable(err.message) && s == NULL;
     if (s->width < 1 || s->height < 1 || s->spp < 1 || !(s->march.step > 0) ||
         !(s->march.shadow_step > 0) || s->n_objects > VR_MAX_OBJECTS)
         ok = 0;

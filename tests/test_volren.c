@@ -1224,6 +1224,69 @@ static void overlong_lines_and_binary_files_should_be_refused(void **state)
     free(text);
 }
 
+static void printable_should_escape_other_bytes_and_cut_long_text(void **state)
+{
+    char buf[QUOTE_SIZE], small[8];
+    char *text = malloc(3 * QUOTE_SIZE);
+    (void)state;
+    assert_string_equal(printable("sphere -1.5e3 '#'", buf, sizeof buf), "sphere -1.5e3 '#'");
+    assert_string_equal(printable("\x1b[2J\t\x7f\xc3\xa9", buf, sizeof buf), "\\x1b[2J\\x09\\x7f\\xc3\\xa9");
+    assert_string_equal(printable("1234567", small, sizeof small), "1234567");  /* fits exactly */
+    assert_string_equal(printable("12345678", small, sizeof small), "1234...");
+    assert_string_equal(printable("\x01\x02", small, sizeof small), "\\x01...");  /* no escape is split */
+    memset(text, '\x1b', 3 * QUOTE_SIZE - 1);
+    text[3 * QUOTE_SIZE - 1] = '\0';
+    assert_int_equal(strlen(printable(text, buf, sizeof buf)), sizeof buf - 1);
+    assert_true(all_printable(buf));
+    free(text);
+}
+
+/* A scene of binary garbage: its bytes appear in messages as \xNN, never
+   raw (an ESC sequence would reach the terminal that shows the message). */
+static void scene_messages_should_show_control_bytes_as_escapes(void **state)
+{
+    static const struct { const char *text; const char *shown; } cases[] = {
+        {CAM "\x1b[2J\x1b]0;owned\x07sphere center 0 0 0 radius 1\n", "unknown keyword '\\x1b[2J\\x1b]0;owned\\x07sphere'"},
+        {CAM "march jitter \x1b[31mon\n", "'jitter' is 'on' or 'off', not '\\x1b[31mon'"},
+        {CAM "march transmittance \x1b[5m\n", "not '\\x1b[5m'"},
+        {"image 320 \x1b" "c\n" CAM, "'\\x1bc' is not a finite number"},
+        {CAM "light point position 0 0 \x1b[A intensity 1 1 1\n", "'\\x1b[A' is not a finite number"},
+        {CAM "light point position 0 0 0 intensity 1 1 1 \x1b[Acolour 1\n", "unknown attribute '\\x1b[Acolour'"},
+        {CAM "sphere center 0 0 0 radius 1 material \x9b" "31m\n",
+         "undefined material '\\x9b31m'; define it on a line above: 'material \\x9b31m diffuse R G B'"},
+        {CAM "medium f\x7f" "og sigma_a 1 1 1 sigma_s 0 0 0\n", "name 'f\\x7fog' has the character '\\x7f'"},
+        {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density \x1b[8m\n", "unknown density '\\x1b[8m'"},
+        {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid \x1b[2J.vol\n", "grid \\x1b[2J.vol: cannot open it"},
+    };
+    char *text = malloc(VR_MAX_LINE + 64), q[QUOTE_SIZE];
+    size_t i, len;
+    vr_scene *s = NULL;
+    vr_error err;
+    (void)state;
+    for (i = 0; i < COUNT(cases); i++) {
+        memset(&err, 0, sizeof err);
+        assert_int_equal(vr_scene_parse(cases[i].text, (long)strlen(cases[i].text), "bad.scene", &s, &err),
+                         VR_ERR_SCENE);
+        if (!strstr(err.message, cases[i].shown) || !all_printable(err.message))
+            fail_msg("case %zu: got '%s'\nexpected ...%s...", i, printable(err.message, q, sizeof q),
+                     cases[i].shown);
+    }
+    /* a long token of control bytes is cut, and the hint after it stays */
+    len = (size_t)snprintf(text, VR_MAX_LINE + 64, "%s", CAM);
+    memset(text + len, '\x01', VR_MAX_LINE - 16);
+    len += VR_MAX_LINE - 16;
+    len += (size_t)snprintf(text + len, 16, " 1 2\n");
+    assert_int_equal(vr_scene_parse(text, (long)len, "bad.scene", &s, &err), VR_ERR_SCENE);
+    assert_true(all_printable(err.message));
+    assert_non_null(strstr(err.message, "\\x01\\x01...'; a line starts with one of: image spp camera"));
+    assert_non_null(strstr(err.message, "sphere box"));
+    /* so is the file name */
+    assert_int_equal(vr_scene_parse("spp 0\n", 6, "evil\x1b]2;x\x07.scene", &s, &err), VR_ERR_SCENE);
+    assert_string_equal(err.file, "evil\\x1b]2;x\\x07.scene");
+    assert_null(s);
+    free(text);
+}
+
 /* Every seed of the fuzzer and every input it once crashed on. */
 static void fuzz_inputs_should_parse_or_fail_cleanly(void **state)
 {
@@ -1910,6 +1973,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(counts_beyond_the_limits_should_be_refused),
         cmocka_unit_test(tiny_shadow_step_should_be_legal_where_nothing_is_marched),
         cmocka_unit_test(overlong_lines_and_binary_files_should_be_refused),
+        cmocka_unit_test(printable_should_escape_other_bytes_and_cut_long_text),
+        cmocka_unit_test(scene_messages_should_show_control_bytes_as_escapes),
         cmocka_unit_test(fuzz_inputs_should_parse_or_fail_cleanly),
         cmocka_unit_test(every_scene_should_match_its_reference_within_noise),
         cmocka_unit_test(regression_should_catch_a_two_percent_change_of_sigma_s),
