@@ -3,7 +3,7 @@
    here that implements it.
 
    Contents, in the order a student learns them (grep for the tag):
-     >>config      constants, each with its reason; how errors are filled
+     >>config      constants, each with its reason; errors and allocations
      >>vec         vector math
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
@@ -67,7 +67,8 @@
 #define VR_PRINTF(fmt, args)
 #endif
 
-/* Errors: every call that fails fills the caller's vr_error through these. */
+/* Errors: every call that fails fills the caller's vr_error through these;
+   and allocations, which the tests can make fail. */
 
 /* Bytes of one piece of quoted input in a message, "..." and NUL included:
    a whole name (VR_MAX_NAME characters) fits, and two quotes leave room in
@@ -130,6 +131,25 @@ static vr_status file_error(vr_status status, vr_error *err, const char *file, c
     va_end(ap);
     return status;
 }
+
+/* Every allocation of this file goes through alloc() or alloc_zeroed():
+   malloc and calloc, unless built with VR_TEST_ALLOC (tests/test_volren.c
+   defines it). Then, while alloc_countdown > 0, the allocation that counts
+   it down to 0 fails as malloc would, so that the suite can reach every
+   VR_ERR_NOMEM path. (volren allocates outside its parallel loops only.) */
+#ifdef VR_TEST_ALLOC
+static long alloc_countdown;  /* 0: none fails; n: the n-th allocation from now fails */
+static int alloc_fails(void)
+{
+    if (alloc_countdown <= 0 || --alloc_countdown > 0) return 0;
+    errno = ENOMEM;
+    return 1;
+}
+#else
+#define alloc_fails() 0
+#endif
+static void *alloc(size_t size) { return alloc_fails() ? NULL : malloc(size); }
+static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL : calloc(n, size); }
 
 /* ======================================================================
    >>vec
@@ -963,12 +983,12 @@ static void cache_free(struct vr_cache *cache, int n_objects)
 /* Builds the grids of every medium object and light; NULL when out of memory. */
 static struct vr_cache *cache_build(const vr_scene *s, int threads)
 {
-    struct vr_cache *cache = calloc(1, sizeof *cache);
+    struct vr_cache *cache = alloc_zeroed(1, sizeof *cache);
     int i, l, res = s->march.light_cache;
     size_t nodes = (size_t)res * (size_t)res * (size_t)res;
     if (!cache) return NULL;
     cache->n_lights = s->n_lights;
-    cache->grid = calloc((size_t)s->n_objects * (size_t)s->n_lights + 1, sizeof *cache->grid);
+    cache->grid = alloc_zeroed((size_t)s->n_objects * (size_t)s->n_lights + 1, sizeof *cache->grid);
     if (!cache->grid) goto fail;
     for (i = 0; i < s->n_objects; i++) {
         if (s->objects[i].medium < 0) continue;
@@ -980,7 +1000,7 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
             g->hi = s->objects[i].max;
             g->cells = v3((res - 1) / (g->hi.x - g->lo.x), (res - 1) / (g->hi.y - g->lo.y), (res - 1) / (g->hi.z - g->lo.z));
             g->res = res;
-            g->node = malloc(nodes * 4 * sizeof *g->node);
+            g->node = alloc(nodes * 4 * sizeof *g->node);
             if (!g->node) goto fail;
 #pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
             for (k = 0; k < (long)nodes; k++) {
@@ -1290,7 +1310,7 @@ static vr_vec3 render_pixel(const vr_scene *s, const camera_frame *c, int x, int
     return scale(sum, 1.0 / spp);
 }
 
-vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
+vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_error *err)
 {
     vr_options defaults;
     vr_stats total;
@@ -1301,16 +1321,23 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
     memset(&total, 0, sizeof total);
     if (!opt) opt = &defaults;
     spp = opt->spp > 0 ? opt->spp : s->spp;
-    if (spp < 1 || spp > VR_MAX_SPP) return VR_ERR_USAGE;
+    if (spp < 1 || spp > VR_MAX_SPP)
+        return file_error(VR_ERR_USAGE, err, NULL, "spp %d is out of range: 1..%d samples per pixel", spp, VR_MAX_SPP);
 #ifdef _OPENMP
     threads = opt->threads > 0 ? opt->threads : omp_get_max_threads();
 #endif
     if (s->march.light_cache > 0 && s->n_lights > 0) {
-        with_cache = malloc(sizeof *with_cache);
-        if (!with_cache) return VR_ERR_NOMEM;
-        *with_cache = *s;
-        with_cache->cache = cache_build(s, threads);
-        if (!with_cache->cache) { free(with_cache); return VR_ERR_NOMEM; }
+        with_cache = alloc(sizeof *with_cache);
+        if (with_cache) {
+            *with_cache = *s;
+            with_cache->cache = cache_build(s, threads);
+        }
+        if (!with_cache || !with_cache->cache) {
+            free(with_cache);
+            return file_error(VR_ERR_NOMEM, err, NULL, "no memory for the light cache (%d nodes per axis, "
+                              "for each medium object and light); try a smaller 'march light_cache'",
+                              s->march.light_cache);
+        }
         s = with_cache;
     }
     cam = camera_frame_of(s);
@@ -1353,7 +1380,9 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
         cache_free((struct vr_cache *)with_cache->cache, with_cache->n_objects);
         free(with_cache);
     }
-    return opt->cancel && *opt->cancel ? VR_ERR_CANCEL : VR_OK;
+    if (opt->cancel && *opt->cancel)
+        return file_error(VR_ERR_CANCEL, err, NULL, "render interrupted; the image is incomplete");
+    return VR_OK;
 }
 
 /* ======================================================================
@@ -1727,10 +1756,10 @@ static vr_status load_grid(parser *p, const char *file, vr_density *d)
     if (file[0] == '/' || !slash) snprintf(path, sizeof path, "%s", file);
     else snprintf(path, sizeof path, "%.*s/%s", (int)(slash - p->file), p->file, file);
     st = vr_grid_read(path, d->grid_size, &d->grid, &err);
-    if (st == VR_ERR_NOMEM) return st;
-    if (st) return fail(p, "grid %s: %s%s", printable(path, q, sizeof q), err.message,
-                        st == VR_ERR_IO ? " (the example grids are made by 'make scenes')" : "");
-    return VR_OK;
+    if (!st) return VR_OK;
+    fail(p, "grid %s: %s%s", printable(path, q, sizeof q), err.message,
+         st == VR_ERR_IO ? " (the example grids are made by 'make scenes')" : "");
+    return st == VR_ERR_NOMEM ? st : VR_ERR_SCENE;  /* a missing or bad grid file is a scene error */
 }
 
 static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
@@ -1986,8 +2015,8 @@ vr_status vr_scene_parse(const char *text, long len, const char *name, vr_scene 
     p.err = err;
     if (len > VR_MAX_FILE)
         return fail(&p, "scene is %ld bytes; at most %ld are allowed", len, (long)VR_MAX_FILE);
-    s = calloc(1, sizeof *s);
-    if (!s) return VR_ERR_NOMEM;
+    s = alloc_zeroed(1, sizeof *s);
+    if (!s) return file_error(VR_ERR_NOMEM, err, p.file, "no memory for the scene (%zu bytes)", sizeof *s);
     s->width = VR_DEFAULT_WIDTH;
     s->height = VR_DEFAULT_HEIGHT;
     s->spp = VR_DEFAULT_SPP;
@@ -2028,8 +2057,11 @@ vr_status vr_scene_load(const char *path, vr_scene **out, vr_error *err)
     size_t n;
     vr_status st;
     if (!f) return file_error(VR_ERR_IO, err, path, "cannot open the scene: %s", strerror(errno));
-    text = malloc(VR_MAX_FILE + 1);
-    if (!text) { fclose(f); return VR_ERR_NOMEM; }
+    text = alloc(VR_MAX_FILE + 1);
+    if (!text) {
+        fclose(f);
+        return file_error(VR_ERR_NOMEM, err, path, "no memory to read the scene (%ld bytes)", (long)VR_MAX_FILE + 1);
+    }
     n = fread(text, 1, VR_MAX_FILE + 1, f);
     if (ferror(f)) {
         st = file_error(VR_ERR_IO, err, path, "cannot read the scene: %s", strerror(errno));
@@ -2070,16 +2102,18 @@ static void write_to_file(void *file, void *data, int size)
     fwrite(data, 1, (size_t)size, (FILE *)file);  /* errors are caught by ferror */
 }
 
-static int write_png(FILE *f, int width, int height, const float *rgb)
+/* The image as 8-bit sRGB, for a PNG; NULL when out of memory. */
+static unsigned char *srgb_bytes(int width, int height, const float *rgb)
 {
     size_t i, n = (size_t)width * (size_t)height * 3;
-    unsigned char *bytes = malloc(n);
-    int ok;
-    if (!bytes) return 0;
-    for (i = 0; i < n; i++) bytes[i] = srgb_byte(rgb[i]);
-    ok = stbi_write_png_to_func(write_to_file, f, width, height, 3, bytes, width * 3);
-    free(bytes);
-    return ok && !ferror(f);
+    unsigned char *bytes = alloc(n);
+    for (i = 0; bytes && i < n; i++) bytes[i] = srgb_byte(rgb[i]);
+    return bytes;
+}
+
+static int write_png(FILE *f, int width, int height, const unsigned char *bytes)
+{
+    return stbi_write_png_to_func(write_to_file, f, width, height, 3, bytes, width * 3) && !ferror(f);
 }
 
 static void exr_quiet(exr_const_context_t ctx, exr_result_t code, const char *msg)
@@ -2157,7 +2191,7 @@ static exr_result_t read_exr(exr_context_t ctx, int *width, int *height, float *
     h = window.max.y - window.min.y + 1;
     if (w < 1 || h < 1 || w > VR_MAX_SIDE || h > VR_MAX_SIDE || (long)w * h > VR_MAX_PIXELS)
         return EXR_ERR_INVALID_ATTR;
-    rgb = calloc((size_t)w * (size_t)h * 3, sizeof *rgb);
+    rgb = alloc_zeroed((size_t)w * (size_t)h * 3, sizeof *rgb);
     if (!rgb) return EXR_ERR_OUT_OF_MEMORY;
     for (y = window.min.y; y <= window.max.y; y += lines) {
         exr_chunk_info_t chunk;
@@ -2203,7 +2237,7 @@ vr_status vr_read_exr(const char *path, int *width, int *height, float **rgb, vr
         exr_finish(&ctx);
     }
     if (rv == EXR_ERR_SUCCESS) return VR_OK;
-    if (rv == EXR_ERR_OUT_OF_MEMORY) return VR_ERR_NOMEM;
+    if (rv == EXR_ERR_OUT_OF_MEMORY) return file_error(VR_ERR_NOMEM, err, path, "no memory to read it");
     return file_error(VR_ERR_IO, err, path, "cannot read it as an RGB scanline EXR: %s%s", exr_get_error_code_as_string(rv),
                     rv == EXR_ERR_INVALID_ARGUMENT ? " (it has no R, G and B channels)" : "");
 }
@@ -2253,14 +2287,20 @@ static vr_status finish_temp(const char *path, const char *tmp, int ok, vr_error
 vr_status vr_write_image(const char *path, int width, int height, const float *rgb, vr_error *err)
 {
     char tmp[4096];
-    int fd, ok;
+    unsigned char *bytes = NULL;  /* a PNG's 8-bit sRGB, made before the file is */
+    int fd, ok, png = ends_with(path, ".png");
     if (!vr_image_format_known(path))
         return file_error(VR_ERR_USAGE, err, path, "unknown image format: name it .png or .exr");
-    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) return VR_ERR_IO;
+    if (png && !(bytes = srgb_bytes(width, height, rgb)))
+        return file_error(VR_ERR_NOMEM, err, path, "no memory for the 8-bit copy of %dx%d pixels", width, height);
+    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) {
+        free(bytes);
+        return VR_ERR_IO;
+    }
     errno = 0;
-    if (ends_with(path, ".png")) {
+    if (png) {
         FILE *f = fdopen(fd, "wb");
-        ok = f && write_png(f, width, height, rgb);
+        ok = f && write_png(f, width, height, bytes);
         if (f) ok = (fclose(f) == 0) && ok;
         else close(fd);
     } else {
@@ -2268,6 +2308,7 @@ vr_status vr_write_image(const char *path, int width, int height, const float *r
         close(fd);
         ok = write_exr(tmp, width, height, 3, rgb_names, rgb) == EXR_ERR_SUCCESS;
     }
+    free(bytes);
     return finish_temp(path, tmp, ok, err);
 }
 
@@ -2289,8 +2330,9 @@ vr_status vr_write_aov(const char *path, int width, int height, const float *rgb
     int fd, c, ok;
     if (!ends_with(path, ".exr"))
         return file_error(VR_ERR_USAGE, err, path, "AOV layers need an EXR file: name it .exr");
-    data = malloc(pixels * N * sizeof *data);
-    if (!data) return VR_ERR_NOMEM;
+    data = alloc(pixels * N * sizeof *data);
+    if (!data)
+        return file_error(VR_ERR_NOMEM, err, path, "no memory for the %d layers of %dx%d pixels", N, width, height);
     for (i = 0; i < pixels; i++) {
         for (c = 0; c < 3; c++) data[N * i + c] = rgb[3 * i + c];
         for (c = 0; c < VR_AOV_CHANNELS; c++) data[N * i + 3 + c] = aov[VR_AOV_CHANNELS * i + c];
@@ -2384,8 +2426,11 @@ static vr_status grid_parse(FILE *f, const char *path, int size[3], float **valu
             goto done;
         }
     }
-    v = malloc(n * sizeof *v);
-    if (!v) { st = VR_ERR_NOMEM; goto done; }
+    v = alloc(n * sizeof *v);
+    if (!v) {
+        st = file_error(VR_ERR_NOMEM, err, path, "no memory for %dx%dx%d voxels", dims[0], dims[1], dims[2]);
+        goto done;
+    }
     for (i = 0; i < n; i++) {
         unsigned char b[4];
         if (fread(b, 1, 4, f) != 4) {
@@ -2605,10 +2650,10 @@ static vr_vec3 heat_colour(double t)
 static vr_status write_heat_image(const char *path, int w, int h, const float *a, const float *b, vr_error *err)
 {
     size_t i, n = (size_t)w * (size_t)h;
-    float *rgb = malloc(n * 3 * sizeof *rgb);
+    float *rgb = alloc(n * 3 * sizeof *rgb);
     double max_error = 0;
     vr_status st;
-    if (!rgb) return VR_ERR_NOMEM;
+    if (!rgb) return file_error(VR_ERR_NOMEM, err, path, "no memory for the %dx%d heat image", w, h);
     for (i = 0; i < n; i++) {
         double e = (fabs((double)a[3 * i] - b[3 * i]) + fabs((double)a[3 * i + 1] - b[3 * i + 1]) +
                     fabs((double)a[3 * i + 2] - b[3 * i + 2])) / 3;
@@ -2728,7 +2773,7 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
         return vr_status_exit_code(VR_ERR_USAGE);
     }
     size[0] = size[1] = size[2] = (int)res;
-    values = malloc((size_t)res * (size_t)res * (size_t)res * sizeof *values);
+    values = alloc((size_t)res * (size_t)res * (size_t)res * sizeof *values);
     if (!values) {
         vr_scene_free(s);
         return vr_status_exit_code(VR_ERR_NOMEM);
@@ -2840,8 +2885,7 @@ int vr_main(int argc, char **argv)
 
     st = vr_scene_load(scene_path, &scene, &err);
     if (st) {
-        if (st == VR_ERR_NOMEM) fprintf(stderr, "volren: %s\n", vr_status_message(st));
-        else vr_error_print(&err);
+        vr_error_print(&err);
         return vr_status_exit_code(st);
     }
     if (width) {  /* the height follows; both stay within the limits */
@@ -2855,8 +2899,8 @@ int vr_main(int argc, char **argv)
         scene->width = width;
         scene->height = (int)height;
     }
-    rgb = malloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
-    if (aov) opt.aov = malloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
+    rgb = alloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
+    if (aov) opt.aov = alloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
     if (!rgb || (aov && !opt.aov)) {
         free(rgb);
         free(opt.aov);
@@ -2880,7 +2924,7 @@ int vr_main(int argc, char **argv)
         opt.progress = draw_progress;
         opt.progress_user = &bar;
     }
-    st = vr_render(scene, &opt, rgb);
+    st = vr_render(scene, &opt, rgb, &err);
     seconds = seconds_since(&bar.start);
     if (st == VR_OK)
         st = aov ? vr_write_aov(out_path, scene->width, scene->height, rgb, opt.aov, &err)

@@ -37,9 +37,10 @@
 
    ERRORS
    Every function that can fail returns a vr_status; its results go to
-   out-parameters that are left untouched on failure. Scene and I/O errors
-   also fill a caller-supplied vr_error with the file, the line (0 when none
-   applies) and a one-line message that says how to fix the problem;
+   out-parameters that are left untouched on failure. Every failing status,
+   out of memory included, also fills a caller-supplied vr_error with the
+   file ("" when none), the line (0 when none applies) and a one-line
+   message that says how to fix the problem;
    vr_error_print() prints it as "FILE:LINE: message". A message shows the
    input it quotes (and the file name) as printable ASCII, any other byte
    as \xNN, so that no input can send escape sequences to a terminal. No
@@ -244,8 +245,9 @@ typedef struct {
 /* Renders the scene into rgb (width * height * 3 floats, linear radiance).
    opt may be NULL for defaults. Returns VR_ERR_CANCEL when *cancel became
    nonzero (rgb is then incomplete), VR_ERR_USAGE for an spp outside
-   1..VR_MAX_SPP. */
-vr_status vr_render(const vr_scene *scene, const vr_options *opt, float *rgb);
+   1..VR_MAX_SPP, VR_ERR_NOMEM when the light cache cannot be allocated;
+   each fills err (file ""). */
+vr_status vr_render(const vr_scene *scene, const vr_options *opt, float *rgb, vr_error *err);
 
 /* Writes an image; the format follows the extension: ".png" is 8-bit sRGB
    (radiance clamped to [0, 1]), ".exr" is 32-bit float linear RGB (ZIP).

@@ -1,6 +1,7 @@
 /* tests/test_volren.c - volren's cmocka suite. It includes volren.c to reach
    the static math, so each test can check one equation of docs/theory.md
    against a closed form or an independent quadrature. Run: make test */
+#define VR_TEST_ALLOC  /* alloc_countdown makes an allocation of volren.c fail */
 #include "../volren.c"
 
 #include <dirent.h>
@@ -78,12 +79,13 @@ static double relative_rmse(const float *a, const float *b, size_t n)
 static float *render_with(const vr_scene *s, int threads, uint64_t seed)
 {
     vr_options opt;
+    vr_error err;
     float *rgb = malloc((size_t)s->width * s->height * 3 * sizeof *rgb);
     memset(&opt, 0, sizeof opt);
     opt.threads = threads;
     opt.seed = seed;
     assert_non_null(rgb);
-    assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
     return rgb;
 }
 
@@ -619,13 +621,14 @@ static void light_cache_image_should_match_brute_force_within_one_percent(void *
     vr_scene *s = scene_of(PUFF_SCENE);
     vr_stats stats;
     vr_options opt;
+    vr_error err;
     size_t i, n = (size_t)24 * 18 * 3;
     float *cached = malloc(n * sizeof *cached), *brute;
     double error, mean = 0;
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.stats = &stats;
-    assert_int_equal(vr_render(s, &opt, cached), VR_OK);
+    assert_int_equal(vr_render(s, &opt, cached, &err), VR_OK);
     assert_true(stats.shadow_rays == 0);  /* O(N): every T_shadow came from the grid */
     s->march.light_cache = 0;
     brute = render_with(s, 0, 0);
@@ -974,14 +977,21 @@ static void render_should_stop_when_cancelled(void **state)
     vr_scene *s = small_scene("scenes/default.scene", 40, 30, 1);
     volatile sig_atomic_t cancel = 1;
     vr_options opt;
+    vr_error err;
     float *rgb = malloc((size_t)40 * 30 * 3 * sizeof *rgb);
+    char range[64];
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.cancel = &cancel;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_ERR_CANCEL);
+    memset(&err, 0, sizeof err);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_ERR_CANCEL);
+    assert_non_null(strstr(err.message, "interrupted"));
     opt.cancel = NULL;
     opt.spp = VR_MAX_SPP + 1;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_ERR_USAGE);
+    memset(&err, 0, sizeof err);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_ERR_USAGE);
+    snprintf(range, sizeof range, "out of range: 1..%d", VR_MAX_SPP);
+    assert_non_null(strstr(err.message, range));
     free(rgb);
     vr_scene_free(s);
 }
@@ -1353,12 +1363,13 @@ static regression compare_with_reference(vr_scene *s, const float *ref, uint64_t
     regression result;
     int k, passed = 0;
     vr_options opt;
+    vr_error err;
     float *rgb = malloc(n * sizeof *rgb);
     memset(&opt, 0, sizeof opt);
     opt.spp = RUN_SPP;
     for (k = 0; k < RUNS; k++) {
         opt.seed = seed + (uint64_t)k;
-        assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+        assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
         for (i = 0; i < n; i++) {
             sum[i] += rgb[i];
             sum2[i] += (double)rgb[i] * rgb[i];
@@ -1812,7 +1823,7 @@ static void aov_radiance_layers_should_add_up_to_the_beauty_image(void **state)
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.aov = aov;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
     for (i = 0; i < n; i++)
         for (c = 0; c < 3; c++) {
             const float *px = aov + VR_AOV_CHANNELS * i;
@@ -1836,6 +1847,62 @@ static void aov_radiance_layers_should_add_up_to_the_beauty_image(void **state)
     unlink(path);
     free(rgb); free(aov); free(back);
     vr_scene_free(s);
+}
+
+/* Runs call, an expression of type vr_status that fills err, with its 1st,
+   2nd, ... allocation failing (alloc_countdown), until it makes fewer
+   allocations than that and succeeds: each failing run must return
+   VR_ERR_NOMEM with a printable message in err, and free what it took (the
+   sanitizer build reports a leak). */
+#define assert_each_failed_allocation_reported(call, err)                                    \
+    do {                                                                                     \
+        long n_;                                                                             \
+        vr_status st_;                                                                       \
+        for (n_ = 1;; n_++) {                                                                \
+            memset(&(err), 0, sizeof(err));                                                  \
+            alloc_countdown = n_;                                                            \
+            st_ = (call);                                                                    \
+            if (alloc_countdown > 0) break;  /* fewer than n_ allocations: none failed */    \
+            if (st_ != VR_ERR_NOMEM || !(err).message[0] || !all_printable((err).message))   \
+                fail_msg("%s, allocation %ld failing: status %d, message '%s'", #call, n_,   \
+                         (int)st_, (err).message);                                           \
+        }                                                                                    \
+        alloc_countdown = 0;                                                                 \
+        assert_int_equal(st_, VR_OK);                                                        \
+        if (n_ == 1) fail_msg("%s allocates nothing", #call);                                \
+    } while (0)
+
+static void failed_allocations_should_return_nomem_with_a_message(void **state)
+{
+    vr_scene *s = scene_of(PUFF_SCENE), *loaded = NULL;  /* its light cache is allocated by vr_render */
+    size_t n = (size_t)24 * 18;
+    float *rgb = calloc(n * 3, sizeof *rgb), *aov = calloc(n * VR_AOV_CHANNELS, sizeof *aov);
+    float *back = NULL, *values = NULL, ones[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    int32_t size[3] = {2, 2, 2};
+    char exr[128], png[128], grid[128], scene[128], text[512];
+    int w, h, dims[3];
+    vr_error err;
+    (void)state;
+    snprintf(exr, sizeof exr, "%s/nomem.exr", tmpdir);
+    snprintf(png, sizeof png, "%s/nomem.png", tmpdir);
+    snprintf(grid, sizeof grid, "%s/nomem.vol", tmpdir);
+    snprintf(scene, sizeof scene, "%s/nomem.scene", tmpdir);
+    write_grid_file(grid, "VOL", 3, 1, size, 1, ones, 8);
+    snprintf(text, sizeof text, CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid %s\n"
+                                    "sphere center 0 0 0 radius 1 medium m\n", grid);
+    write_file(scene, text);
+    assert_each_failed_allocation_reported(vr_render(s, NULL, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_write_aov(exr, 24, 18, rgb, aov, &err), err);
+    assert_each_failed_allocation_reported(write_heat_image(png, 24, 18, rgb, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_write_image(png, 24, 18, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_read_exr(exr, &w, &h, &back, &err), err);
+    assert_each_failed_allocation_reported(vr_grid_read(grid, dims, &values, &err), err);
+    assert_each_failed_allocation_reported(vr_scene_load(scene, &loaded, &err), err);  /* text, scene, grid */
+    free(back); free(values); free(rgb); free(aov);
+    vr_scene_free(loaded);
+    vr_scene_free(s);
+    unlink(exr); unlink(png); unlink(grid); unlink(scene);
+    assert_int_equal(files_in(tmpdir), 0);  /* no temporary file left */
 }
 
 static const char tiny_scene[] = "image 8 6\nspp 1\ncamera eye 0 1 5 target 0 0 0\n"
@@ -1987,6 +2054,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(diff_errors_should_match_hand_computed_values),
         cmocka_unit_test(png_and_exr_should_read_back_equal),
         cmocka_unit_test(failed_writes_should_leave_no_file),
+        cmocka_unit_test(failed_allocations_should_return_nomem_with_a_message),
         cmocka_unit_test(cli_should_exit_with_documented_codes),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
     };
