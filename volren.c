@@ -2524,9 +2524,34 @@ int vr_status_exit_code(vr_status status)
 
 void vr_error_print(const vr_error *err)
 {
-    if (err->line > 0) fprintf(stderr, "%s:%d: %s\n", err->file, err->line, err->message);
-    else if (err->file[0]) fprintf(stderr, "%s: %s\n", err->file, err->message);
+    if (err->line > 0) fprintf(stderr, "volren: %s:%d: %s\n", err->file, err->line, err->message);
+    else if (err->file[0]) fprintf(stderr, "volren: %s: %s\n", err->file, err->message);
     else fprintf(stderr, "volren: %s\n", err->message);
+}
+
+/* The one error path of the command line: prints err as one line,
+   "volren: FILE:LINE: message", and returns the exit status of status. */
+static int cli_report(vr_status status, const vr_error *err)
+{
+    vr_error_print(err);
+    return vr_status_exit_code(status);
+}
+
+/* A failure the command line finds itself, about file (NULL: none), through
+   cli_report; the callers pass each argument they quote through
+   printable(). A usage error about no file adds where the usage is. */
+static int cli_fail(vr_status status, const char *file, const char *fmt, ...) VR_PRINTF(3, 4);
+static int cli_fail(vr_status status, const char *file, const char *fmt, ...)
+{
+    vr_error err;
+    va_list ap;
+    size_t n;
+    va_start(ap, fmt);
+    set_error(&err, file, 0, fmt, ap);
+    va_end(ap);
+    n = strlen(err.message);
+    if (status == VR_ERR_USAGE && !file) snprintf(err.message + n, sizeof err.message - n, " (see volren --help)");
+    return cli_report(status, &err);
 }
 
 static const char usage_text[] =
@@ -2609,14 +2634,6 @@ static int parse_count(const char *arg, long lo, long hi, long *out)
     return 1;
 }
 
-static int usage_error(const char *fmt, const char *arg)
-{
-    fprintf(stderr, "volren: ");
-    fprintf(stderr, fmt, arg);
-    fprintf(stderr, " (see volren --help)\n");
-    return vr_status_exit_code(VR_ERR_USAGE);
-}
-
 /* The default output: the scene's file name, .png instead of its extension. */
 static void default_output(const char *scene, char *out, size_t size)
 {
@@ -2652,6 +2669,7 @@ static vr_status write_heat_image(const char *path, int w, int h, const float *a
     size_t i, n = (size_t)w * (size_t)h;
     float *rgb = alloc(n * 3 * sizeof *rgb);
     double max_error = 0;
+    char q[QUOTE_SIZE];
     vr_status st;
     if (!rgb) return file_error(VR_ERR_NOMEM, err, path, "no memory for the %dx%d heat image", w, h);
     for (i = 0; i < n; i++) {
@@ -2667,7 +2685,9 @@ static vr_status write_heat_image(const char *path, int w, int h, const float *a
         rgb[3 * i + 2] = (float)c.z;
     }
     st = vr_write_image(path, w, h, rgb, err);
-    if (!st) printf("heat image %s: black = 0, white = %.4g (mean absolute error over R, G, B)\n", path, max_error);
+    if (!st)
+        printf("heat image %s: black = 0, white = %.4g (mean absolute error over R, G, B)\n",
+               printable(path, q, sizeof q), max_error);
     free(rgb);
     return st;
 }
@@ -2711,29 +2731,26 @@ static channel_errors errors_of(const float *a, const float *b, size_t n, int c)
 static int diff_images(const char *a_path, const char *b_path, const char *heat_path)
 {
     float *a = NULL, *b = NULL;
-    int wa, ha, wb, hb, c, status = 2;
+    int wa, ha, wb, hb, c, status;
+    char qa[QUOTE_SIZE], qb[QUOTE_SIZE];
     vr_error err;
-    if (vr_read_exr(a_path, &wa, &ha, &a, &err) || vr_read_exr(b_path, &wb, &hb, &b, &err)) {
-        vr_error_print(&err);
-        status = 1;
+    vr_status st = vr_read_exr(a_path, &wa, &ha, &a, &err);
+    if (!st) st = vr_read_exr(b_path, &wb, &hb, &b, &err);
+    if (st) {
+        status = cli_report(st, &err);
     } else if (wa != wb || ha != hb) {
-        fprintf(stderr, "volren diff: %s is %dx%d but %s is %dx%d\n", a_path, wa, ha, b_path, wb, hb);
+        status = cli_fail(VR_ERR_USAGE, a_path, "%dx%d pixels, but %s has %dx%d; diff compares images of one size",
+                          wa, ha, printable(b_path, qb, sizeof qb), wb, hb);
     } else {
         printf("channel  rmse        rel_rmse    mean_abs    max_abs     rel_mse     bias        (%s vs %s)\n",
-               a_path, b_path);
+               printable(a_path, qa, sizeof qa), printable(b_path, qb, sizeof qb));
         for (c = 0; c < 3; c++) {
             channel_errors e = errors_of(a, b, (size_t)wa * ha, c);
             printf("%c        %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g\n", "RGB"[c], e.rmse, e.rel_rmse,
                    e.mean_abs, e.max_abs, e.rel_mse, e.bias);
         }
         status = 0;
-        if (heat_path) {
-            vr_status st = write_heat_image(heat_path, wa, ha, a, b, &err);
-            if (st) {
-                vr_error_print(&err);
-                status = vr_status_exit_code(st);
-            }
-        }
+        if (heat_path && (st = write_heat_image(heat_path, wa, ha, a, b, &err))) status = cli_report(st, &err);
     }
     free(a);
     free(b);
@@ -2759,24 +2776,22 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
     vr_status st;
     const vr_object *o;
     float *values;
+    char q[QUOTE_SIZE], q_out[QUOTE_SIZE];
     long res;
     int i, size[3];
     if (!parse_count(res_arg, 1, 406, &res))  /* 406^3 < VR_MAX_GRID_VOXELS */
-        return usage_error("bake: RES is a whole number from 1 to 406, not '%s'", res_arg);
-    if ((st = vr_scene_load(scene_path, &s, &err))) {
-        vr_error_print(&err);
-        return vr_status_exit_code(st);
-    }
+        return cli_fail(VR_ERR_USAGE, NULL, "bake: RES is a whole number from 1 to 406, not '%s'",
+                        printable(res_arg, q, sizeof q));
+    if ((st = vr_scene_load(scene_path, &s, &err))) return cli_report(st, &err);
     if (!(o = holder_of(s, medium))) {
-        fprintf(stderr, "%s: no object holds a medium named '%s'\n", scene_path, medium);
         vr_scene_free(s);
-        return vr_status_exit_code(VR_ERR_USAGE);
+        return cli_fail(VR_ERR_USAGE, scene_path, "no object holds a medium named '%s'", printable(medium, q, sizeof q));
     }
     size[0] = size[1] = size[2] = (int)res;
     values = alloc((size_t)res * (size_t)res * (size_t)res * sizeof *values);
     if (!values) {
         vr_scene_free(s);
-        return vr_status_exit_code(VR_ERR_NOMEM);
+        return cli_fail(VR_ERR_NOMEM, out, "no memory for %ldx%ldx%ld voxels", res, res, res);
     }
 #pragma omp parallel for schedule(dynamic, 1)
     for (i = 0; i < (int)res; i++) {  /* one z slice each */
@@ -2790,18 +2805,18 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
             }
     }
     st = vr_grid_write(out, size, values, o->min, o->max, &err);
-    if (st) vr_error_print(&err);
-    else fprintf(stderr, "volren: baked '%s' (line %d) into %s: %ldx%ldx%ld voxels\n", medium, o->line, out,
-                 res, res, res);
+    if (!st)
+        fprintf(stderr, "volren: baked '%s' (line %d) into %s: %ldx%ldx%ld voxels\n", printable(medium, q, sizeof q),
+                o->line, printable(out, q_out, sizeof q_out), res, res, res);
     free(values);
     vr_scene_free(s);
-    return vr_status_exit_code(st);
+    return st ? cli_report(st, &err) : 0;
 }
 
 int vr_main(int argc, char **argv)
 {
     const char *scene_path = NULL, *out_path = NULL;
-    char out_default[4096];
+    char out_default[4096], q[QUOTE_SIZE];
     vr_options opt;
     vr_scene *scene = NULL;
     vr_error err;
@@ -2809,7 +2824,7 @@ int vr_main(int argc, char **argv)
     float *rgb = NULL;
     progress_bar bar;
     struct sigaction sa, old_int, old_term;
-    int quiet = 0, show_stats = 0, aov = 0, i, spp, threads = 1, width = 0;
+    int quiet = 0, show_stats = 0, aov = 0, i, spp, threads = 1, width = 0, status = 0;
     vr_stats stats;
     double seconds;
     long value;
@@ -2817,11 +2832,11 @@ int vr_main(int argc, char **argv)
     memset(&opt, 0, sizeof opt);
     if (argc >= 2 && strcmp(argv[1], "diff") == 0) {
         if (!(argc == 4 || (argc == 6 && strcmp(argv[4], "-o") == 0)))
-            return usage_error("usage: volren diff A.exr B.exr [-o heat.png]%s", "");
+            return cli_fail(VR_ERR_USAGE, NULL, "usage: volren diff A.exr B.exr [-o heat.png]");
         return diff_images(argv[2], argv[3], argc == 6 ? argv[5] : NULL);
     }
     if (argc >= 2 && strcmp(argv[1], "bake") == 0) {
-        if (argc != 6) return usage_error("usage: volren bake SCENE MEDIUM RES OUT.vol%s", "");
+        if (argc != 6) return cli_fail(VR_ERR_USAGE, NULL, "usage: volren bake SCENE MEDIUM RES OUT.vol");
         return bake(argv[2], argv[3], argv[4], argv[5]);
     }
     for (i = 1; i < argc; i++) {
@@ -2840,61 +2855,59 @@ int vr_main(int argc, char **argv)
         } else if (strcmp(a, "--aov") == 0) {
             aov = 1;
         } else if (strcmp(a, "-o") == 0) {
-            if (!has_value) return usage_error("%s needs a file name", a);
+            if (!has_value) return cli_fail(VR_ERR_USAGE, NULL, "%s needs a file name", a);
             out_path = argv[++i];
         } else if (strcmp(a, "--spp") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SPP, &value))
-                return usage_error("--spp needs a whole number from 1 to 65536%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--spp needs a whole number from 1 to 65536");
             opt.spp = (int)value;
         } else if (strcmp(a, "--width") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SIDE, &value))
-                return usage_error("--width needs a whole number from 1 to 16384%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--width needs a whole number from 1 to 16384");
             width = (int)value;
         } else if (strcmp(a, "--threads") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, 1024, &value))
-                return usage_error("--threads needs a whole number from 1 to 1024%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--threads needs a whole number from 1 to 1024");
             opt.threads = (int)value;
         } else if (strcmp(a, "--seed") == 0) {
             char *end;
             if (!has_value || !isdigit((unsigned char)argv[i + 1][0]))
-                return usage_error("--seed needs a whole number >= 0%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number >= 0");
             errno = 0;
             opt.seed = strtoull(argv[++i], &end, 10);
-            if (*end || errno) return usage_error("--seed needs a whole number >= 0, not '%s'", argv[i]);
+            if (*end || errno)
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number >= 0, not '%s'",
+                                printable(argv[i], q, sizeof q));
         } else if (a[0] == '-' && a[1] != '\0') {
-            return usage_error("unknown option '%s'", a);
+            return cli_fail(VR_ERR_USAGE, NULL, "unknown option '%s'", printable(a, q, sizeof q));
         } else if (scene_path) {
-            return usage_error("one scene at a time ('%s' is a second one)", a);
+            return cli_fail(VR_ERR_USAGE, NULL, "one scene at a time ('%s' is a second one)", printable(a, q, sizeof q));
         } else {
             scene_path = a;
         }
     }
-    if (!scene_path) return usage_error("no scene given%s; try: volren scenes/default.scene", "");
+    if (!scene_path) return cli_fail(VR_ERR_USAGE, NULL, "no scene given; try: volren scenes/default.scene");
     if (!out_path) {
         default_output(scene_path, out_default, sizeof out_default);
         out_path = out_default;
     }
     if (!vr_image_format_known(out_path))
-        return usage_error("cannot tell the format of '%s': name it .png or .exr", out_path);
+        return cli_fail(VR_ERR_USAGE, NULL, "cannot tell the format of '%s': name it .png or .exr",
+                        printable(out_path, q, sizeof q));
     if (aov && !ends_with(out_path, ".exr"))
-        return usage_error("--aov writes layers, which need an EXR file: use -o NAME.exr, not '%s'", out_path);
-    if (!folder_writable(out_path)) {
-        fprintf(stderr, "%s: cannot write to its folder: %s\n", out_path, strerror(errno));
-        return vr_status_exit_code(VR_ERR_IO);
-    }
+        return cli_fail(VR_ERR_USAGE, NULL, "--aov writes layers, which need an EXR file: use -o NAME.exr, not '%s'",
+                        printable(out_path, q, sizeof q));
+    if (!folder_writable(out_path))
+        return cli_fail(VR_ERR_IO, out_path, "cannot write to its folder: %s", strerror(errno));
 
-    st = vr_scene_load(scene_path, &scene, &err);
-    if (st) {
-        vr_error_print(&err);
-        return vr_status_exit_code(st);
-    }
+    if ((st = vr_scene_load(scene_path, &scene, &err))) return cli_report(st, &err);
     if (width) {  /* the height follows; both stay within the limits */
         double height = floor((double)width * scene->height / scene->width + 0.5);
         if (height < 1) height = 1;
         if (height > VR_MAX_SIDE || (double)width * height > (double)VR_MAX_PIXELS) {
-            fprintf(stderr, "volren: --width %d makes the image %dx%.0f pixels, beyond the limits\n", width, width, height);
             vr_scene_free(scene);
-            return vr_status_exit_code(VR_ERR_USAGE);
+            return cli_fail(VR_ERR_USAGE, NULL, "--width %d makes the image %dx%.0f pixels, beyond the limits",
+                            width, width, height);
         }
         scene->width = width;
         scene->height = (int)height;
@@ -2902,11 +2915,12 @@ int vr_main(int argc, char **argv)
     rgb = alloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
     if (aov) opt.aov = alloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
     if (!rgb || (aov && !opt.aov)) {
+        status = cli_fail(VR_ERR_NOMEM, NULL, "no memory for a %dx%d image%s", scene->width, scene->height,
+                          aov ? " and its layers" : "");
         free(rgb);
         free(opt.aov);
-        fprintf(stderr, "volren: no memory for a %dx%d image\n", scene->width, scene->height);
         vr_scene_free(scene);
-        return vr_status_exit_code(VR_ERR_NOMEM);
+        return status;
     }
 
     /* SIGINT/SIGTERM stop the render; the old image, if any, stays. */
@@ -2937,13 +2951,14 @@ int vr_main(int argc, char **argv)
     threads = opt.threads ? opt.threads : omp_get_max_threads();
 #endif
     if (st == VR_ERR_CANCEL) {
-        fprintf(stderr, "\nvolren: interrupted; %s was not written\n", out_path);
+        if (opt.progress) fputc('\n', stderr);  /* below the progress bar */
+        status = cli_fail(st, NULL, "interrupted; %s was not written", printable(out_path, q, sizeof q));
     } else if (st) {
-        vr_error_print(&err);
+        status = cli_report(st, &err);
     } else if (!quiet) {
         double samples = (double)scene->width * scene->height * spp;
         fprintf(stderr, "volren: wrote %s (%dx%d, %d spp) in %.2f s, %.2f M samples/s, %d thread%s\n",
-                out_path, scene->width, scene->height, spp, seconds, samples / seconds / 1e6,
+                printable(out_path, q, sizeof q), scene->width, scene->height, spp, seconds, samples / seconds / 1e6,
                 threads, threads == 1 ? "" : "s");
     }
     if (st == VR_OK && show_stats) {
@@ -2956,7 +2971,7 @@ int vr_main(int argc, char **argv)
     free(rgb);
     free(opt.aov);
     vr_scene_free(scene);
-    return vr_status_exit_code(st);
+    return status;
 }
 
 #ifndef VR_NO_MAIN

@@ -40,11 +40,11 @@
    out-parameters that are left untouched on failure. Every failing status,
    out of memory included, also fills a caller-supplied vr_error with the
    file ("" when none), the line (0 when none applies) and a one-line
-   message that says how to fix the problem;
-   vr_error_print() prints it as "FILE:LINE: message". A message shows the
-   input it quotes (and the file name) as printable ASCII, any other byte
-   as \xNN, so that no input can send escape sequences to a terminal. No
-   global error state.
+   message that says how to fix the problem; vr_error_print() prints it as
+   "volren: FILE:LINE: message", and the command line prints every failure
+   so. A message shows the input it quotes (and the file name) as printable
+   ASCII, any other byte as \xNN, so that no input can send escape
+   sequences to a terminal. No global error state.
 
    MEMORY
    vr_scene_load/vr_scene_parse allocate the scene: free it with
@@ -197,7 +197,8 @@ typedef struct {
 const char *vr_status_message(vr_status status);
 int vr_status_exit_code(vr_status status);
 
-/* Prints "FILE:LINE: message" (or "FILE: message" when line is 0) to stderr. */
+/* Prints one line to stderr: "volren: FILE:LINE: message", without "LINE:"
+   when line is 0 and without "FILE:" when file is "". */
 void vr_error_print(const vr_error *err);
 
 /* Parses scene text of len bytes (need not be NUL-terminated); name is the

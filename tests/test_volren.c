@@ -5,6 +5,7 @@
 #include "../volren.c"
 
 #include <dirent.h>
+#include <fcntl.h>
 #include <setjmp.h>
 #include <stddef.h>
 #include <sys/wait.h>
@@ -1584,19 +1585,68 @@ static void failed_writes_should_leave_no_file(void **state)
     assert_int_equal(files_in(tmpdir), 0);
 }
 
-/* vr_main with the given arguments, a NULL-terminated list. */
-static int run_cli(const char *first, ...)
+/* vr_main with the arguments first and then those of ap, up to a NULL. */
+static int run_cli_list(const char *first, va_list ap)
 {
     char *argv[16];
     int argc = 0;
     const char *arg;
-    va_list ap;
     argv[argc++] = (char *)"volren";
-    va_start(ap, first);
     for (arg = first; arg && argc < 15; arg = va_arg(ap, const char *)) argv[argc++] = (char *)arg;
-    va_end(ap);
     argv[argc] = NULL;
     return vr_main(argc, argv);
+}
+
+/* vr_main with the given arguments, a NULL-terminated list. */
+static int run_cli(const char *first, ...)
+{
+    va_list ap;
+    int status;
+    va_start(ap, first);
+    status = run_cli_list(first, ap);
+    va_end(ap);
+    return status;
+}
+
+/* run_cli, with what it writes to stderr caught in out (size bytes). */
+static int run_cli_stderr(char *out, size_t size, const char *first, ...)
+{
+    char path[128];
+    FILE *f;
+    va_list ap;
+    int saved, fd, status;
+    size_t n;
+    snprintf(path, sizeof path, "%s/stderr.txt", tmpdir);
+    fflush(stderr);
+    saved = dup(2);
+    fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    assert_true(saved >= 0 && fd >= 0);
+    dup2(fd, 2);
+    close(fd);
+    va_start(ap, first);
+    status = run_cli_list(first, ap);
+    va_end(ap);
+    fflush(stderr);
+    dup2(saved, 2);
+    close(saved);
+    f = fopen(path, "rb");
+    assert_non_null(f);
+    n = fread(out, 1, size - 1, f);
+    out[n] = '\0';
+    fclose(f);
+    unlink(path);
+    return status;
+}
+
+/* 1 when out is one line, "volren: " and printable ASCII, as the CLI's every failure. */
+static int one_printable_line(const char *out)
+{
+    size_t n = strlen(out);
+    char line[1024];
+    if (n == 0 || n >= sizeof line || out[n - 1] != '\n' || strncmp(out, "volren: ", 8) != 0) return 0;
+    memcpy(line, out, n - 1);
+    line[n - 1] = '\0';
+    return all_printable(line);
 }
 
 /* ----------------------------------------------------------------------
@@ -1959,6 +2009,78 @@ static void cli_should_exit_with_documented_codes(void **state)
     unlink(scene); unlink(bad); unlink(out); unlink(exr);
 }
 
+/* Arguments, and a scene, of control bytes and escape sequences: every
+   message is one line of printable ASCII, the bytes shown as \xNN. */
+static void cli_messages_should_show_control_bytes_as_escapes(void **state)
+{
+    char scene[128], evil[128], out[128], bad_out[128], q[QUOTE_SIZE], err[1024];
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(evil, sizeof evil, "%s/evil.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.png", tmpdir);
+    snprintf(bad_out, sizeof bad_out, "%s/out\x1b[2J.jpg", tmpdir);
+    write_file(scene, tiny_scene);
+    write_file(evil, "camera eye 0 0 5 target 0 0 0\n\x1b]0;owned\x07 center 0 0 0\n");
+#define EXPECT_MESSAGE(status, piece, ...)                                                      \
+    do {                                                                                        \
+        assert_int_equal(run_cli_stderr(err, sizeof err, __VA_ARGS__, NULL), status);         \
+        if (!one_printable_line(err) || !strstr(err, piece))                                    \
+            fail_msg("got '%s'\nexpected one line with ...%s...", printable(err, q, sizeof q), piece); \
+    } while (0)
+    EXPECT_MESSAGE(2, "volren: unknown option '--\\x1b[31mbogus' (see volren --help)", "--\x1b[31mbogus", scene);
+    EXPECT_MESSAGE(2, "one scene at a time ('\\x9b" "31m' is a second one)", scene, "\x9b" "31m");
+    EXPECT_MESSAGE(2, "--seed needs a whole number >= 0, not '7\\x07'", "--seed", "7\x07", scene);
+    EXPECT_MESSAGE(2, "cannot tell the format of '", "-o", bad_out, scene);
+    EXPECT_MESSAGE(2, "out\\x1b[2J.jpg': name it .png or .exr", "-o", bad_out, scene);
+    EXPECT_MESSAGE(1, "/no/such\\x1b]0;x\\x07.scene: cannot open the scene", "-o", out, "/no/such\x1b]0;x\x07.scene");
+    EXPECT_MESSAGE(2, "evil.scene:2: unknown keyword '\\x1b]0;owned\\x07'", "-q", "-o", out, evil);
+    EXPECT_MESSAGE(2, "bake: RES is a whole number from 1 to", "bake", scene, "fog", "\x1b[5m", out);
+    EXPECT_MESSAGE(2, "not '\\x1b[5m'", "bake", scene, "fog", "\x1b[5m", out);
+    EXPECT_MESSAGE(2, "tiny.scene: no object holds a medium named 'f\\x1bog'", "bake", scene, "f\x1bog", "8", out);
+    EXPECT_MESSAGE(1, "such\\x1b[0m.exr: cannot read it", "diff", "/no/such\x1b[0m.exr", "/no/such.exr");
+#undef EXPECT_MESSAGE
+    unlink(scene); unlink(evil);
+    assert_int_equal(files_in(tmpdir), 0);  /* no image written */
+}
+
+/* The command line with each of its allocations failing in turn: exit 1,
+   and one line that says what it could not allocate. */
+static void cli_should_report_each_failed_allocation_in_one_line(void **state)
+{
+    char scene[128], out[128], exr[128], heat[128], grid[128], err[1024], q[QUOTE_SIZE];
+    const char *const runs[][6] = {
+        {"-q", "-o", out, scene, NULL},
+        {"-q", "--aov", "-o", exr, scene, NULL},
+        {"diff", exr, exr, "-o", heat, NULL},
+        {"bake", scene, "fog", "4", grid, NULL},
+    };
+    size_t r;
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.png", tmpdir);
+    snprintf(exr, sizeof exr, "%s/out.exr", tmpdir);
+    snprintf(heat, sizeof heat, "%s/heat.png", tmpdir);
+    snprintf(grid, sizeof grid, "%s/fog.vol", tmpdir);
+    write_file(scene, tiny_scene);
+    for (r = 0; r < COUNT(runs); r++) {
+        long n;
+        int status;
+        for (n = 1;; n++) {
+            alloc_countdown = n;
+            status = run_cli_stderr(err, sizeof err, runs[r][0], runs[r][1], runs[r][2], runs[r][3], runs[r][4],
+                                    runs[r][5]);
+            if (alloc_countdown > 0) break;  /* fewer than n allocations: none failed */
+            if (status != 1 || !one_printable_line(err) || !strstr(err, "no memory"))
+                fail_msg("run %zu, allocation %ld failing: exit %d, '%s'", r, n, status, printable(err, q, sizeof q));
+        }
+        alloc_countdown = 0;
+        assert_int_equal(status, 0);
+        assert_true(n > 1);
+    }
+    unlink(scene); unlink(out); unlink(exr); unlink(heat); unlink(grid);
+    assert_int_equal(files_in(tmpdir), 0);
+}
+
 static void signals_during_a_render_should_leave_the_old_image(void **state)
 {
     static const int signals[] = {SIGTERM, SIGINT};
@@ -2056,6 +2178,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(failed_writes_should_leave_no_file),
         cmocka_unit_test(failed_allocations_should_return_nomem_with_a_message),
         cmocka_unit_test(cli_should_exit_with_documented_codes),
+        cmocka_unit_test(cli_messages_should_show_control_bytes_as_escapes),
+        cmocka_unit_test(cli_should_report_each_failed_allocation_in_one_line),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
