@@ -67,6 +67,10 @@
 #define VR_PRINTF(fmt, args)
 #endif
 
+/* The value of macro x as a string literal, for a limit in constant text. */
+#define STRINGIFY(x) #x
+#define STRING_OF(x) STRINGIFY(x)
+
 /* Errors: every call that fails fills the caller's vr_error through these;
    and allocations, which the tests can make fail. */
 
@@ -1466,7 +1470,8 @@ static int parse_number(const char *tok, double *out)
 /* The message for a token parse_number refused. */
 static const char *number_problem(int code)
 {
-    return code == TOO_LARGE ? "is too large (scene numbers lie within +-1e12)" : "is not a finite number";
+    return code == TOO_LARGE ? "is too large (scene numbers lie within +-" STRING_OF(VR_MAX_MAGNITUDE) ")"
+                             : "is not a finite number";
 }
 
 typedef enum { NUMBERS, INTEGER, WORD } value_kind;
@@ -1810,8 +1815,8 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     if (v[M_OCTAVES].seen) d->octaves = (int)v[M_OCTAVES].num[0];  /* in range: the cast is exact */
     if (v[M_AMPLITUDE].seen) d->amplitude = v[M_AMPLITUDE].num[0];
     if (v[M_SEED].seen) {
-        if (v[M_SEED].num[0] < 0 || v[M_SEED].num[0] > 4294967295.0)
-            return fail(p, "noise 'seed' must be a whole number from 0 to 4294967295");
+        if (v[M_SEED].num[0] < 0 || v[M_SEED].num[0] > UINT32_MAX)
+            return fail(p, "noise 'seed' must be a whole number from 0 to %lu", (unsigned long)UINT32_MAX);
         d->seed = (uint32_t)v[M_SEED].num[0];
     }
     if (v[M_FADE].seen && (st = on_off(p, "fade", v[M_FADE].word, &d->fade))) return st;
@@ -2563,7 +2568,7 @@ static const char usage_text[] =
     "options:\n"
     "  -o FILE       output image: .png (8-bit sRGB) or .exr (32-bit float linear RGB);\n"
     "                default: the scene's name with .png, in the current folder\n"
-    "  --spp N       samples per pixel (overrides the scene's 'spp'; 1..65536)\n"
+    "  --spp N       samples per pixel (overrides the scene's 'spp'; 1.." STRING_OF(VR_MAX_SPP) ")\n"
     "  --width N     render N pixels wide; the height keeps the scene's aspect ratio\n"
     "  --threads N   OpenMP threads (default: all cores); the image does not change\n"
     "  --seed N      random seed (default 0); same seed and spp, same image\n"
@@ -2779,8 +2784,8 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
     char q[QUOTE_SIZE], q_out[QUOTE_SIZE];
     long res;
     int i, size[3];
-    if (!parse_count(res_arg, 1, 406, &res))  /* 406^3 < VR_MAX_GRID_VOXELS */
-        return cli_fail(VR_ERR_USAGE, NULL, "bake: RES is a whole number from 1 to 406, not '%s'",
+    if (!parse_count(res_arg, 1, VR_MAX_BAKE_RES, &res))
+        return cli_fail(VR_ERR_USAGE, NULL, "bake: RES is a whole number from 1 to %d, not '%s'", VR_MAX_BAKE_RES,
                         printable(res_arg, q, sizeof q));
     if ((st = vr_scene_load(scene_path, &s, &err))) return cli_report(st, &err);
     if (!(o = holder_of(s, medium))) {
@@ -2859,25 +2864,26 @@ int vr_main(int argc, char **argv)
             out_path = argv[++i];
         } else if (strcmp(a, "--spp") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SPP, &value))
-                return cli_fail(VR_ERR_USAGE, NULL, "--spp needs a whole number from 1 to 65536");
+                return cli_fail(VR_ERR_USAGE, NULL, "--spp needs a whole number from 1 to %d", VR_MAX_SPP);
             opt.spp = (int)value;
         } else if (strcmp(a, "--width") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SIDE, &value))
-                return cli_fail(VR_ERR_USAGE, NULL, "--width needs a whole number from 1 to 16384");
+                return cli_fail(VR_ERR_USAGE, NULL, "--width needs a whole number from 1 to %d", VR_MAX_SIDE);
             width = (int)value;
         } else if (strcmp(a, "--threads") == 0) {
-            if (!has_value || !parse_count(argv[++i], 1, 1024, &value))
-                return cli_fail(VR_ERR_USAGE, NULL, "--threads needs a whole number from 1 to 1024");
+            if (!has_value || !parse_count(argv[++i], 1, VR_MAX_THREADS, &value))
+                return cli_fail(VR_ERR_USAGE, NULL, "--threads needs a whole number from 1 to %d", VR_MAX_THREADS);
             opt.threads = (int)value;
         } else if (strcmp(a, "--seed") == 0) {
             char *end;
             if (!has_value || !isdigit((unsigned char)argv[i + 1][0]))
-                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number >= 0");
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number from 0 to %llu",
+                                (unsigned long long)UINT64_MAX);
             errno = 0;
             opt.seed = strtoull(argv[++i], &end, 10);
             if (*end || errno)
-                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number >= 0, not '%s'",
-                                printable(argv[i], q, sizeof q));
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number from 0 to %llu, not '%s'",
+                                (unsigned long long)UINT64_MAX, printable(argv[i], q, sizeof q));
         } else if (a[0] == '-' && a[1] != '\0') {
             return cli_fail(VR_ERR_USAGE, NULL, "unknown option '%s'", printable(a, q, sizeof q));
         } else if (scene_path) {
@@ -2906,8 +2912,8 @@ int vr_main(int argc, char **argv)
         if (height < 1) height = 1;
         if (height > VR_MAX_SIDE || (double)width * height > (double)VR_MAX_PIXELS) {
             vr_scene_free(scene);
-            return cli_fail(VR_ERR_USAGE, NULL, "--width %d makes the image %dx%.0f pixels, beyond the limits",
-                            width, width, height);
+            return cli_fail(VR_ERR_USAGE, NULL, "--width %d makes the image %dx%.0f pixels; each side is 1..%d, "
+                            "at most %ld pixels in all", width, width, height, VR_MAX_SIDE, (long)VR_MAX_PIXELS);
         }
         scene->width = width;
         scene->height = (int)height;

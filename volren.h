@@ -84,6 +84,8 @@
 #define VR_MAX_CACHE_RES   256       /* light cache nodes per axis */
 #define VR_MAX_GRID_VOXELS (1L << 26) /* voxels in one grid file (256 MiB of floats) */
 #define VR_MAX_CACHE_NODES (1L << 25) /* light cache nodes in all (x 12 bytes: 384 MiB) */
+#define VR_MAX_THREADS     1024      /* OpenMP threads of volren --threads */
+#define VR_MAX_BAKE_RES    406       /* voxels per axis of volren bake: 406^3 <= VR_MAX_GRID_VOXELS */
 
 /* >>status: one list, so codes, exit codes and messages cannot drift apart.
    X(code, process exit status, message) */

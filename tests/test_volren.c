@@ -2029,7 +2029,7 @@ static void cli_messages_should_show_control_bytes_as_escapes(void **state)
     } while (0)
     EXPECT_MESSAGE(2, "volren: unknown option '--\\x1b[31mbogus' (see volren --help)", "--\x1b[31mbogus", scene);
     EXPECT_MESSAGE(2, "one scene at a time ('\\x9b" "31m' is a second one)", scene, "\x9b" "31m");
-    EXPECT_MESSAGE(2, "--seed needs a whole number >= 0, not '7\\x07'", "--seed", "7\x07", scene);
+    EXPECT_MESSAGE(2, "--seed needs a whole number from 0 to 18446744073709551615, not '7\\x07'", "--seed", "7\x07", scene);
     EXPECT_MESSAGE(2, "cannot tell the format of '", "-o", bad_out, scene);
     EXPECT_MESSAGE(2, "out\\x1b[2J.jpg': name it .png or .exr", "-o", bad_out, scene);
     EXPECT_MESSAGE(1, "/no/such\\x1b]0;x\\x07.scene: cannot open the scene", "-o", out, "/no/such\x1b]0;x\x07.scene");
@@ -2041,6 +2041,39 @@ static void cli_messages_should_show_control_bytes_as_escapes(void **state)
 #undef EXPECT_MESSAGE
     unlink(scene); unlink(evil);
     assert_int_equal(files_in(tmpdir), 0);  /* no image written */
+}
+
+/* Each limit of the command line, from its VR_MAX_* constant. */
+static void cli_usage_errors_should_name_the_limits(void **state)
+{
+    char scene[128], out[128], err[1024], piece[128];
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.vol", tmpdir);
+    write_file(scene, tiny_scene);
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--spp", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--spp needs a whole number from 1 to %d (see volren --help)", VR_MAX_SPP);
+    assert_non_null(strstr(err, piece));
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--width", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--width needs a whole number from 1 to %d", VR_MAX_SIDE);
+    assert_non_null(strstr(err, piece));
+    snprintf(piece, sizeof piece, "%d", VR_MAX_SIDE);  /* 8x6 at the widest side: too many pixels */
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--width", piece, scene, NULL), 2);
+    snprintf(piece, sizeof piece, "each side is 1..%d, at most %ld pixels in all", VR_MAX_SIDE, (long)VR_MAX_PIXELS);
+    assert_non_null(strstr(err, piece));
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--threads", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--threads needs a whole number from 1 to %d", VR_MAX_THREADS);
+    assert_non_null(strstr(err, piece));
+    snprintf(piece, sizeof piece, "%d", VR_MAX_BAKE_RES + 1);
+    assert_int_equal(run_cli_stderr(err, sizeof err, "bake", scene, "fog", piece, out, NULL), 2);
+    snprintf(piece, sizeof piece, "bake: RES is a whole number from 1 to %d, not '%d'", VR_MAX_BAKE_RES,
+             VR_MAX_BAKE_RES + 1);
+    assert_non_null(strstr(err, piece));
+    /* bake's largest grid is one that 'density grid' reads back */
+    assert_true(pow(VR_MAX_BAKE_RES, 3) <= (double)VR_MAX_GRID_VOXELS);
+    assert_true(pow(VR_MAX_BAKE_RES + 1, 3) > (double)VR_MAX_GRID_VOXELS);
+    unlink(scene);
+    assert_int_equal(files_in(tmpdir), 0);
 }
 
 /* The command line with each of its allocations failing in turn: exit 1,
@@ -2179,6 +2212,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(failed_allocations_should_return_nomem_with_a_message),
         cmocka_unit_test(cli_should_exit_with_documented_codes),
         cmocka_unit_test(cli_messages_should_show_control_bytes_as_escapes),
+        cmocka_unit_test(cli_usage_errors_should_name_the_limits),
         cmocka_unit_test(cli_should_report_each_failed_allocation_in_one_line),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
     };
