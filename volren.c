@@ -3,7 +3,7 @@
    here that implements it.
 
    Contents, in the order a student learns them (grep for the tag):
-     >>config      constants, each with its reason
+     >>config      constants, each with its reason; errors and allocations
      >>vec         vector math
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
@@ -96,6 +96,94 @@
 #define VR_PRINTF(fmt, args)
 #define VR_UNUSED
 #endif
+
+/* The value of macro x as a string literal, for a limit in constant text. */
+#define STRINGIFY(x) #x
+#define STRING_OF(x) STRINGIFY(x)
+
+/* Errors: every call that fails fills the caller's vr_error through these;
+   and allocations, which the tests can make fail. */
+
+/* Bytes of one piece of quoted input in a message, "..." and NUL included:
+   a whole name (VR_MAX_NAME characters) fits, and two quotes leave room in
+   vr_error's message for the rest, the hint that says how to fix it. */
+#define QUOTE_SIZE 96
+
+/* Bytes a message shows for input byte c: itself, or 4 for \xNN. */
+static size_t shown_width(unsigned char c) { return c >= 0x20 && c <= 0x7e ? 1 : 4; }
+
+/* Input text as a message shows it: printable ASCII (0x20..0x7e) as it is,
+   any other byte as \xNN, so that a scene or an argument of binary garbage
+   cannot send control bytes or terminal escape sequences to the terminal
+   that shows the message. The result fits in size (>= 4) bytes: text that
+   does not fit is cut and ends in "...", so that a long token cannot crowd
+   the rest out of the message. Writes to buf and returns it. */
+static const char *printable(const char *text, char *buf, size_t size)
+{
+    static const char hex[] = "0123456789abcdef";
+    const unsigned char *c;
+    size_t n = 0, shown = 0, room;
+    for (c = (const unsigned char *)text; *c; c++) shown += shown_width(*c);
+    room = shown < size ? size - 1 : size - 4;  /* cut: room for "..." */
+    for (c = (const unsigned char *)text; *c && n + shown_width(*c) <= room; c++) {
+        if (shown_width(*c) == 1) {
+            buf[n++] = (char)*c;
+        } else {
+            buf[n++] = '\\';
+            buf[n++] = 'x';
+            buf[n++] = hex[*c >> 4];
+            buf[n++] = hex[*c & 15];
+        }
+    }
+    if (*c) {
+        memcpy(buf + n, "...", 3);
+        n += 3;
+    }
+    buf[n] = '\0';
+    return buf;
+}
+
+/* Fills err (NULL: nothing to fill); the file name is shown printable. The
+   callers quote input text through printable(), so all of it is. */
+static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
+{
+    if (!err) return;
+    printable(file ? file : "", err->file, sizeof err->file);
+    err->line = line;
+    vsnprintf(err->message, sizeof err->message, fmt, ap);
+}
+
+/* An error about a whole file, or about no file (file NULL), with no line:
+   fills err, returns status. */
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+    VR_PRINTF(4, 5);
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    set_error(err, file, 0, fmt, ap);
+    va_end(ap);
+    return status;
+}
+
+/* Every allocation of this file goes through alloc() or alloc_zeroed():
+   malloc and calloc, unless built with VR_TEST_ALLOC (tests/test_volren.c
+   defines it). Then, while alloc_countdown > 0, the allocation that counts
+   it down to 0 fails as malloc would, so that the suite can reach every
+   VR_ERR_NOMEM path. (volren allocates outside its parallel loops only.) */
+#ifdef VR_TEST_ALLOC
+static long alloc_countdown;  /* 0: none fails; n: the n-th allocation from now fails */
+static int alloc_fails(void)
+{
+    if (alloc_countdown <= 0 || --alloc_countdown > 0) return 0;
+    errno = ENOMEM;
+    return 1;
+}
+#else
+#define alloc_fails() 0
+#endif
+static void *alloc(size_t size) { return alloc_fails() ? NULL : malloc(size); }
+static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL : calloc(n, size); }
 
 /* ======================================================================
    >>vec
@@ -1020,13 +1108,13 @@ static void cache_free(struct vr_cache *cache, int n_objects)
 /* Builds the grids of every medium object and light; NULL when out of memory. */
 static struct vr_cache *cache_build(const vr_scene *s, int threads)
 {
-    struct vr_cache *cache = calloc(1, sizeof *cache);
+    struct vr_cache *cache = alloc_zeroed(1, sizeof *cache);
     int i, l, res = s->march.light_cache;
     size_t nodes = (size_t)res * (size_t)res * (size_t)res;
     (void)threads;  /* read only by OpenMP */
     if (!cache) return NULL;
     cache->n_lights = s->n_lights;
-    cache->grid = calloc((size_t)s->n_objects * (size_t)s->n_lights + 1, sizeof *cache->grid);
+    cache->grid = alloc_zeroed((size_t)s->n_objects * (size_t)s->n_lights + 1, sizeof *cache->grid);
     if (!cache->grid) goto fail;
     for (i = 0; i < s->n_objects; i++) {
         if (s->objects[i].medium < 0) continue;
@@ -1038,7 +1126,7 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
             g->hi = s->objects[i].max;
             g->cells = v3((res - 1) / (g->hi.x - g->lo.x), (res - 1) / (g->hi.y - g->lo.y), (res - 1) / (g->hi.z - g->lo.z));
             g->res = res;
-            g->node = malloc(nodes * 4 * sizeof *g->node);
+            g->node = alloc(nodes * 4 * sizeof *g->node);
             if (!g->node) goto fail;
 #pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
             for (k = 0; k < (long)nodes; k++) {
@@ -1348,7 +1436,7 @@ static vr_vec3 render_pixel(const vr_scene *s, const camera_frame *c, int x, int
     return scale(sum, 1.0 / spp);
 }
 
-vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
+vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_error *err)
 {
     vr_options defaults;
     vr_stats total;
@@ -1359,16 +1447,23 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
     memset(&total, 0, sizeof total);
     if (!opt) opt = &defaults;
     spp = opt->spp > 0 ? opt->spp : s->spp;
-    if (spp < 1 || spp > VR_MAX_SPP) return VR_ERR_USAGE;
+    if (spp < 1 || spp > VR_MAX_SPP)
+        return file_error(VR_ERR_USAGE, err, NULL, "spp %d is out of range: 1..%d samples per pixel", spp, VR_MAX_SPP);
 #ifdef _OPENMP
     threads = opt->threads > 0 ? opt->threads : omp_get_max_threads();
 #endif
     if (s->march.light_cache > 0 && s->n_lights > 0) {
-        with_cache = malloc(sizeof *with_cache);
-        if (!with_cache) return VR_ERR_NOMEM;
-        *with_cache = *s;
-        with_cache->cache = cache_build(s, threads);
-        if (!with_cache->cache) { free(with_cache); return VR_ERR_NOMEM; }
+        with_cache = alloc(sizeof *with_cache);
+        if (with_cache) {
+            *with_cache = *s;
+            with_cache->cache = cache_build(s, threads);
+        }
+        if (!with_cache || !with_cache->cache) {
+            free(with_cache);
+            return file_error(VR_ERR_NOMEM, err, NULL, "no memory for the light cache (%d nodes per axis, "
+                              "for each medium object and light); try a smaller 'march light_cache'",
+                              s->march.light_cache);
+        }
         s = with_cache;
     }
     cam = camera_frame_of(s);
@@ -1411,7 +1506,9 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb)
         cache_free((struct vr_cache *)with_cache->cache, with_cache->n_objects);
         free(with_cache);
     }
-    return opt->cancel && *opt->cancel ? VR_ERR_CANCEL : VR_OK;
+    if (opt->cancel && *opt->cancel)
+        return file_error(VR_ERR_CANCEL, err, NULL, "render interrupted; the image is incomplete");
+    return VR_OK;
 }
 
 /* ======================================================================
@@ -1428,14 +1525,6 @@ typedef struct {
     vr_error   *err;
 } parser;
 
-static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
-{
-    if (!err) return;
-    snprintf(err->file, sizeof err->file, "%s", file ? file : "");
-    err->line = line;
-    vsnprintf(err->message, sizeof err->message, fmt, ap);
-}
-
 static vr_status fail(parser *p, const char *fmt, ...) VR_PRINTF(2, 3);
 static vr_status fail(parser *p, const char *fmt, ...)
 {
@@ -1444,18 +1533,6 @@ static vr_status fail(parser *p, const char *fmt, ...)
     set_error(p->err, p->file, p->line, fmt, ap);
     va_end(ap);
     return VR_ERR_SCENE;
-}
-
-/* An error about a whole file (no line): fills err, returns status. */
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-    VR_PRINTF(4, 5);
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    set_error(err, file, 0, fmt, ap);
-    va_end(ap);
-    return status;
 }
 
 /* Levenshtein distance of two short words, for "did you mean" hints. */
@@ -1515,7 +1592,8 @@ static int parse_number(const char *tok, double *out)
 /* The message for a token parse_number refused. */
 static const char *number_problem(int code)
 {
-    return code == TOO_LARGE ? "is too large (scene numbers lie within +-1e12)" : "is not a finite number";
+    return code == TOO_LARGE ? "is too large (scene numbers lie within +-" STRING_OF(VR_MAX_MAGNITUDE) ")"
+                             : "is not a finite number";
 }
 
 typedef enum { NUMBERS, INTEGER, WORD } value_kind;
@@ -1560,7 +1638,7 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
 {
     const char *names[16];
     const attr_spec *last = NULL;  /* the attribute read before, for "extra value" */
-    char hint[96];
+    char hint[96], q[QUOTE_SIZE];
     int i = first, k, v, code;
     for (k = 0; k < nspec; k++) {
         names[k] = spec[k].name;
@@ -1573,14 +1651,15 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
         k = attr_index(spec, nspec, tok[i]);
         a = k >= 0 ? &spec[k] : NULL;
         if (!a && last && parse_number(tok[i], &number) == NUMBER_OK)
-            return fail(p, "extra value '%s': '%s' takes %s", tok[i], last->name, last->hint);
+            return fail(p, "extra value '%s': '%s' takes %s", printable(tok[i], q, sizeof q), last->name,
+                        last->hint);
         if (!a) {
             char list[256] = "";
             for (k = 0; k < nspec; k++) {
                 strcat(list, " ");
                 strcat(list, spec[k].name);
             }
-            return fail(p, "unknown attribute '%s' for '%s'%s; it takes:%s", tok[i], stmt,
+            return fail(p, "unknown attribute '%s' for '%s'%s; it takes:%s", printable(tok[i], q, sizeof q), stmt,
                         suggest(tok[i], names, nspec, hint, sizeof hint), list);
         }
         if (val[k].seen)
@@ -1601,9 +1680,11 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
                     val[k].file = tok[++i];
                 }
             } else if ((code = parse_number(tok[i], &val[k].num[v])) != NUMBER_OK) {
-                return fail(p, "'%s' needs %s: '%s' %s", a->name, a->hint, tok[i], number_problem(code));
+                return fail(p, "'%s' needs %s: '%s' %s", a->name, a->hint, printable(tok[i], q, sizeof q),
+                            number_problem(code));
             } else if (a->kind == INTEGER && val[k].num[v] != floor(val[k].num[v])) {
-                return fail(p, "'%s' needs %s: '%s' is not a whole number", a->name, a->hint, tok[i]);
+                return fail(p, "'%s' needs %s: '%s' is not a whole number", a->name, a->hint,
+                            printable(tok[i], q, sizeof q));
             }
         }
     }
@@ -1614,14 +1695,15 @@ static vr_status parse_attrs(parser *p, const char *stmt, char **tok, int first,
 static vr_status parse_positional(parser *p, char **tok, int ntok, int count, int integer,
                                   const char *usage, double *out)
 {
+    char q[QUOTE_SIZE];
     int v, code;
     if (ntok - 1 != count)
         return fail(p, "'%s' takes %d value%s: %s", tok[0], count, count == 1 ? "" : "s", usage);
     for (v = 0; v < count; v++) {
         if ((code = parse_number(tok[1 + v], &out[v])) != NUMBER_OK)
-            return fail(p, "'%s' %s (%s)", tok[1 + v], number_problem(code), usage);
+            return fail(p, "'%s' %s (%s)", printable(tok[1 + v], q, sizeof q), number_problem(code), usage);
         if (integer && out[v] != floor(out[v]))
-            return fail(p, "'%s' is not a whole number (%s)", tok[1 + v], usage);
+            return fail(p, "'%s' is not a whole number (%s)", printable(tok[1 + v], q, sizeof q), usage);
     }
     return VR_OK;
 }
@@ -1632,12 +1714,17 @@ static int negative(vr_vec3 v) { return v.x < 0 || v.y < 0 || v.z < 0; }
 static vr_status valid_name(parser *p, const char *stmt, const char *name)
 {
     size_t i, n = strlen(name);
+    char q[QUOTE_SIZE], bad[2], shown[8];
     if (n == 0 || n > VR_MAX_NAME || !(isalpha((unsigned char)name[0]) || name[0] == '_'))
         return fail(p, "'%s' needs a name first: a letter or '_', then letters, digits, '_' or '-' "
                        "(at most %d characters)", stmt, VR_MAX_NAME);
     for (i = 1; i < n; i++)
-        if (!(isalnum((unsigned char)name[i]) || name[i] == '_' || name[i] == '-'))
-            return fail(p, "name '%s' has the character '%c'; use letters, digits, '_' or '-'", name, name[i]);
+        if (!(isalnum((unsigned char)name[i]) || name[i] == '_' || name[i] == '-')) {
+            bad[0] = name[i];
+            bad[1] = '\0';
+            return fail(p, "name '%s' has the character '%s'; use letters, digits, '_' or '-'",
+                        printable(name, q, sizeof q), printable(bad, shown, sizeof shown));
+        }
     return VR_OK;
 }
 
@@ -1678,9 +1765,10 @@ static const attr_spec box_spec[] = {
 
 static vr_status on_off(parser *p, const char *attr, const char *word, int *out)
 {
+    char q[QUOTE_SIZE];
     if (strcmp(word, "on") == 0) { *out = 1; return VR_OK; }
     if (strcmp(word, "off") == 0) { *out = 0; return VR_OK; }
-    return fail(p, "'%s' is 'on' or 'off', not '%s'", attr, word);
+    return fail(p, "'%s' is 'on' or 'off', not '%s'", attr, printable(word, q, sizeof q));
 }
 
 static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
@@ -1709,6 +1797,7 @@ static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
 static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
 {
     attr_value v[COUNT(march_spec)];
+    char q[QUOTE_SIZE];
     vr_status st = parse_attrs(p, "march", tok, 1, ntok, march_spec, COUNT(march_spec), v);
     if (st) return st;
     if (v[3].seen && !(v[3].num[0] == 0 || (v[3].num[0] >= 2 && v[3].num[0] <= VR_MAX_CACHE_RES)))
@@ -1720,7 +1809,8 @@ static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
     if (v[4].seen) {
         if (strcmp(v[4].word, "ratio") == 0) s->march.ratio = 1;
         else if (strcmp(v[4].word, "quadrature") == 0) s->march.ratio = 0;
-        else return fail(p, "march 'transmittance' is 'quadrature' or 'ratio', not '%s'", v[4].word);
+        else return fail(p, "march 'transmittance' is 'quadrature' or 'ratio', not '%s'",
+                         printable(v[4].word, q, sizeof q));
     }
     if (!(s->march.step > 0) || !(s->march.shadow_step > 0))
         return fail(p, "march 'step' and 'shadow_step' must be greater than 0 (defaults %g and %g)",
@@ -1786,17 +1876,17 @@ static vr_status parse_material(parser *p, vr_scene *s, char **tok, int ntok)
    is found next to the scene file. */
 static vr_status load_grid(parser *p, const char *file, vr_density *d)
 {
-    char path[4096];
+    char path[4096], q[QUOTE_SIZE];
     const char *slash = strrchr(p->file, '/');
     vr_error err;
     vr_status st;
     if (file[0] == '/' || !slash) snprintf(path, sizeof path, "%s", file);
     else snprintf(path, sizeof path, "%.*s/%s", (int)(slash - p->file), p->file, file);
     st = vr_grid_read(path, d->grid_size, &d->grid, &err);
-    if (st == VR_ERR_NOMEM) return st;
-    if (st) return fail(p, "grid %s: %s%s", path, err.message,
-                        st == VR_ERR_IO ? " (the example grids are made by 'make scenes')" : "");
-    return VR_OK;
+    if (!st) return VR_OK;
+    fail(p, "grid %s: %s%s", printable(path, q, sizeof q), err.message,
+         st == VR_ERR_IO ? " (the example grids are made by 'make scenes')" : "");
+    return st == VR_ERR_NOMEM ? st : VR_ERR_SCENE;  /* a missing or bad grid file is a scene error */
 }
 
 static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
@@ -1804,6 +1894,7 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     attr_value v[COUNT(medium_spec)];
     vr_medium m;
     vr_density *d = &m.density;
+    char q[QUOTE_SIZE];
     int index, k;
     vr_status st;
     if ((st = new_named(p, s, tok, ntok, 1, &index))) return st;
@@ -1831,7 +1922,8 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
         else if (strcmp(kind, "grid") == 0) d->kind = VR_DENSITY_GRID;
         else if (strcmp(kind, "plume") == 0) d->kind = VR_DENSITY_PLUME;
         else if (strcmp(kind, "constant") != 0)
-            return fail(p, "unknown density '%s'; use constant, puff, noise, plume or grid FILE", kind);
+            return fail(p, "unknown density '%s'; use constant, puff, noise, plume or grid FILE",
+                        printable(kind, q, sizeof q));
     }
     for (k = M_SCALE; k <= M_FADE; k++)  /* noise takes them all, plume all but fade, grid a scale */
         if (v[k].seen && d->kind != VR_DENSITY_NOISE && !(d->kind == VR_DENSITY_PLUME && k != M_FADE) &&
@@ -1845,8 +1937,8 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     if (v[M_OCTAVES].seen) d->octaves = (int)v[M_OCTAVES].num[0];  /* in range: the cast is exact */
     if (v[M_AMPLITUDE].seen) d->amplitude = v[M_AMPLITUDE].num[0];
     if (v[M_SEED].seen) {
-        if (v[M_SEED].num[0] < 0 || v[M_SEED].num[0] > 4294967295.0)
-            return fail(p, "noise 'seed' must be a whole number from 0 to 4294967295");
+        if (v[M_SEED].num[0] < 0 || v[M_SEED].num[0] > UINT32_MAX)
+            return fail(p, "noise 'seed' must be a whole number from 0 to %lu", (unsigned long)UINT32_MAX);
         d->seed = (uint32_t)v[M_SEED].num[0];
     }
     if (v[M_FADE].seen && (st = on_off(p, "fade", v[M_FADE].word, &d->fade))) return st;
@@ -1869,6 +1961,7 @@ static vr_status parse_object(parser *p, vr_scene *s, char **tok, int ntok)
     attr_value v[4];
     vr_object o;
     vr_status st;
+    char q[QUOTE_SIZE];
     memset(&o, 0, sizeof o);
     if ((st = parse_attrs(p, tok[0], tok, 1, ntok, is_sphere ? sphere_spec : box_spec, 4, v))) return st;
     if (!v[0].seen || !v[1].seen)
@@ -1897,10 +1990,10 @@ static vr_status parse_object(parser *p, vr_scene *s, char **tok, int ntok)
     o.medium = v[3].seen ? find_named(s, 1, v[3].word) : -1;
     if (v[2].seen && o.material < 0)
         return fail(p, "undefined material '%s'; define it on a line above: 'material %s diffuse R G B'",
-                    v[2].word, v[2].word);
+                    printable(v[2].word, q, sizeof q), q);
     if (v[3].seen && o.medium < 0)
         return fail(p, "undefined medium '%s'; define it on a line above: 'medium %s sigma_a ... sigma_s ...'",
-                    v[3].word, v[3].word);
+                    printable(v[3].word, q, sizeof q), q);
     if (s->n_objects == VR_MAX_OBJECTS) return fail(p, "too many objects (at most %d)", VR_MAX_OBJECTS);
     s->objects[s->n_objects++] = o;
     return VR_OK;
@@ -1929,7 +2022,7 @@ enum { K_IMAGE, K_SPP, K_CAMERA, K_BACKGROUND, K_MARCH, K_LIGHT, K_MATERIAL, K_M
 static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, int *first_line)
 {
     double num[3];
-    char hint[96];
+    char hint[96], q[QUOTE_SIZE];
     int k;
     vr_status st;
     for (k = 0; k < COUNT(keywords); k++)
@@ -1937,7 +2030,7 @@ static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, i
     if (k == COUNT(keywords))
         return fail(p, "unknown keyword '%s'%s; a line starts with one of: image spp camera "
                        "background march light material medium sphere box",
-                    tok[0], suggest(tok[0], keywords, COUNT(keywords), hint, sizeof hint));
+                    printable(tok[0], q, sizeof q), suggest(tok[0], keywords, COUNT(keywords), hint, sizeof hint));
     if (k <= K_MARCH) {  /* these describe the whole scene: once each */
         if (first_line[k]) return fail(p, "second '%s' line (the first is line %d)", tok[0], first_line[k]);
         first_line[k] = p->line;
@@ -2049,8 +2142,8 @@ vr_status vr_scene_parse(const char *text, long len, const char *name, vr_scene 
     p.err = err;
     if (len > VR_MAX_FILE)
         return fail(&p, "scene is %ld bytes; at most %ld are allowed", len, (long)VR_MAX_FILE);
-    s = calloc(1, sizeof *s);
-    if (!s) return VR_ERR_NOMEM;
+    s = alloc_zeroed(1, sizeof *s);
+    if (!s) return file_error(VR_ERR_NOMEM, err, p.file, "no memory for the scene (%zu bytes)", sizeof *s);
     s->width = VR_DEFAULT_WIDTH;
     s->height = VR_DEFAULT_HEIGHT;
     s->spp = VR_DEFAULT_SPP;
@@ -2091,8 +2184,11 @@ vr_status vr_scene_load(const char *path, vr_scene **out, vr_error *err)
     size_t n;
     vr_status st;
     if (!f) return file_error(VR_ERR_IO, err, path, "cannot open the scene: %s", strerror(errno));
-    text = malloc(VR_MAX_FILE + 1);
-    if (!text) { fclose(f); return VR_ERR_NOMEM; }
+    text = alloc(VR_MAX_FILE + 1);
+    if (!text) {
+        fclose(f);
+        return file_error(VR_ERR_NOMEM, err, path, "no memory to read the scene (%ld bytes)", (long)VR_MAX_FILE + 1);
+    }
     n = fread(text, 1, VR_MAX_FILE + 1, f);
     if (ferror(f)) {
         st = file_error(VR_ERR_IO, err, path, "cannot read the scene: %s", strerror(errno));
@@ -2133,16 +2229,18 @@ static void write_to_file(void *file, void *data, int size)
     fwrite(data, 1, (size_t)size, (FILE *)file);  /* errors are caught by ferror */
 }
 
-static int write_png(FILE *f, int width, int height, const float *rgb)
+/* The image as 8-bit sRGB, for a PNG; NULL when out of memory. */
+static unsigned char *srgb_bytes(int width, int height, const float *rgb)
 {
     size_t i, n = (size_t)width * (size_t)height * 3;
-    unsigned char *bytes = malloc(n);
-    int ok;
-    if (!bytes) return 0;
-    for (i = 0; i < n; i++) bytes[i] = srgb_byte(rgb[i]);
-    ok = stbi_write_png_to_func(write_to_file, f, width, height, 3, bytes, width * 3);
-    free(bytes);
-    return ok && !ferror(f);
+    unsigned char *bytes = alloc(n);
+    for (i = 0; bytes && i < n; i++) bytes[i] = srgb_byte(rgb[i]);
+    return bytes;
+}
+
+static int write_png(FILE *f, int width, int height, const unsigned char *bytes)
+{
+    return stbi_write_png_to_func(write_to_file, f, width, height, 3, bytes, width * 3) && !ferror(f);
 }
 
 static void exr_quiet(exr_const_context_t ctx, exr_result_t code, const char *msg)
@@ -2220,7 +2318,7 @@ static exr_result_t read_exr(exr_context_t ctx, int *width, int *height, float *
     h = window.max.y - window.min.y + 1;
     if (w < 1 || h < 1 || w > VR_MAX_SIDE || h > VR_MAX_SIDE || (long)w * h > VR_MAX_PIXELS)
         return EXR_ERR_INVALID_ATTR;
-    rgb = calloc((size_t)w * (size_t)h * 3, sizeof *rgb);
+    rgb = alloc_zeroed((size_t)w * (size_t)h * 3, sizeof *rgb);
     if (!rgb) return EXR_ERR_OUT_OF_MEMORY;
     for (y = window.min.y; y <= window.max.y; y += lines) {
         exr_chunk_info_t chunk;
@@ -2266,7 +2364,7 @@ vr_status vr_read_exr(const char *path, int *width, int *height, float **rgb, vr
         exr_finish(&ctx);
     }
     if (rv == EXR_ERR_SUCCESS) return VR_OK;
-    if (rv == EXR_ERR_OUT_OF_MEMORY) return VR_ERR_NOMEM;
+    if (rv == EXR_ERR_OUT_OF_MEMORY) return file_error(VR_ERR_NOMEM, err, path, "no memory to read it");
     return file_error(VR_ERR_IO, err, path, "cannot read it as an RGB scanline EXR: %s%s", exr_get_error_code_as_string(rv),
                     rv == EXR_ERR_INVALID_ARGUMENT ? " (it has no R, G and B channels)" : "");
 }
@@ -2316,14 +2414,20 @@ static vr_status finish_temp(const char *path, const char *tmp, int ok, vr_error
 vr_status vr_write_image(const char *path, int width, int height, const float *rgb, vr_error *err)
 {
     char tmp[4096];
-    int fd, ok;
+    unsigned char *bytes = NULL;  /* a PNG's 8-bit sRGB, made before the file is */
+    int fd, ok, png = ends_with(path, ".png");
     if (!vr_image_format_known(path))
         return file_error(VR_ERR_USAGE, err, path, "unknown image format: name it .png or .exr");
-    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) return VR_ERR_IO;
+    if (png && !(bytes = srgb_bytes(width, height, rgb)))
+        return file_error(VR_ERR_NOMEM, err, path, "no memory for the 8-bit copy of %dx%d pixels", width, height);
+    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) {
+        free(bytes);
+        return VR_ERR_IO;
+    }
     errno = 0;
-    if (ends_with(path, ".png")) {
+    if (png) {
         FILE *f = fdopen(fd, "wb");
-        ok = f && write_png(f, width, height, rgb);
+        ok = f && write_png(f, width, height, bytes);
         if (f) ok = (fclose(f) == 0) && ok;
         else close(fd);
     } else {
@@ -2331,6 +2435,7 @@ vr_status vr_write_image(const char *path, int width, int height, const float *r
         close(fd);
         ok = write_exr(tmp, width, height, 3, rgb_names, rgb) == EXR_ERR_SUCCESS;
     }
+    free(bytes);
     return finish_temp(path, tmp, ok, err);
 }
 
@@ -2352,8 +2457,9 @@ vr_status vr_write_aov(const char *path, int width, int height, const float *rgb
     int fd, c, ok;
     if (!ends_with(path, ".exr"))
         return file_error(VR_ERR_USAGE, err, path, "AOV layers need an EXR file: name it .exr");
-    data = malloc(pixels * N * sizeof *data);
-    if (!data) return VR_ERR_NOMEM;
+    data = alloc(pixels * N * sizeof *data);
+    if (!data)
+        return file_error(VR_ERR_NOMEM, err, path, "no memory for the %d layers of %dx%d pixels", N, width, height);
     for (i = 0; i < pixels; i++) {
         for (c = 0; c < 3; c++) data[N * i + c] = rgb[3 * i + c];
         for (c = 0; c < VR_AOV_CHANNELS; c++) data[N * i + 3 + c] = aov[VR_AOV_CHANNELS * i + c];
@@ -2447,8 +2553,11 @@ static vr_status grid_parse(FILE *f, const char *path, int size[3], float **valu
             goto done;
         }
     }
-    v = malloc(n * sizeof *v);
-    if (!v) { st = VR_ERR_NOMEM; goto done; }
+    v = alloc(n * sizeof *v);
+    if (!v) {
+        st = file_error(VR_ERR_NOMEM, err, path, "no memory for %dx%dx%d voxels", dims[0], dims[1], dims[2]);
+        goto done;
+    }
     for (i = 0; i < n; i++) {
         unsigned char b[4];
         if (fread(b, 1, 4, f) != 4) {
@@ -2542,9 +2651,34 @@ int vr_status_exit_code(vr_status status)
 
 void vr_error_print(const vr_error *err)
 {
-    if (err->line > 0) fprintf(stderr, "%s:%d: %s\n", err->file, err->line, err->message);
-    else if (err->file[0]) fprintf(stderr, "%s: %s\n", err->file, err->message);
+    if (err->line > 0) fprintf(stderr, "volren: %s:%d: %s\n", err->file, err->line, err->message);
+    else if (err->file[0]) fprintf(stderr, "volren: %s: %s\n", err->file, err->message);
     else fprintf(stderr, "volren: %s\n", err->message);
+}
+
+/* The one error path of the command line: prints err as one line,
+   "volren: FILE:LINE: message", and returns the exit status of status. */
+static int cli_report(vr_status status, const vr_error *err)
+{
+    vr_error_print(err);
+    return vr_status_exit_code(status);
+}
+
+/* A failure the command line finds itself, about file (NULL: none), through
+   cli_report; the callers pass each argument they quote through
+   printable(). A usage error about no file adds where the usage is. */
+static int cli_fail(vr_status status, const char *file, const char *fmt, ...) VR_PRINTF(3, 4);
+static int cli_fail(vr_status status, const char *file, const char *fmt, ...)
+{
+    vr_error err;
+    va_list ap;
+    size_t n;
+    va_start(ap, fmt);
+    set_error(&err, file, 0, fmt, ap);
+    va_end(ap);
+    n = strlen(err.message);
+    if (status == VR_ERR_USAGE && !file) snprintf(err.message + n, sizeof err.message - n, " (see volren --help)");
+    return cli_report(status, &err);
 }
 
 static const char usage_text[] =
@@ -2556,7 +2690,7 @@ static const char usage_text[] =
     "options:\n"
     "  -o FILE       output image: .png (8-bit sRGB) or .exr (32-bit float linear RGB);\n"
     "                default: the scene's name with .png, in the current folder\n"
-    "  --spp N       samples per pixel (overrides the scene's 'spp'; 1..65536)\n"
+    "  --spp N       samples per pixel (overrides the scene's 'spp'; 1.." STRING_OF(VR_MAX_SPP) ")\n"
     "  --width N     render N pixels wide; the height keeps the scene's aspect ratio\n"
     "  --threads N   OpenMP threads (default: all cores); the image does not change\n"
     "  --seed N      random seed (default 0); same seed and spp, same image\n"
@@ -2627,14 +2761,6 @@ static int parse_count(const char *arg, long lo, long hi, long *out)
     return 1;
 }
 
-static int usage_error(const char *fmt, const char *arg)
-{
-    fprintf(stderr, "volren: ");
-    fprintf(stderr, fmt, arg);
-    fprintf(stderr, " (see volren --help)\n");
-    return vr_status_exit_code(VR_ERR_USAGE);
-}
-
 /* The default output: the scene's file name, .png instead of its extension. */
 static void default_output(const char *scene, char *out, size_t size)
 {
@@ -2668,10 +2794,11 @@ static vr_vec3 heat_colour(double t)
 static vr_status write_heat_image(const char *path, int w, int h, const float *a, const float *b, vr_error *err)
 {
     size_t i, n = (size_t)w * (size_t)h;
-    float *rgb = malloc(n * 3 * sizeof *rgb);
+    float *rgb = alloc(n * 3 * sizeof *rgb);
     double max_error = 0;
+    char q[QUOTE_SIZE];
     vr_status st;
-    if (!rgb) return VR_ERR_NOMEM;
+    if (!rgb) return file_error(VR_ERR_NOMEM, err, path, "no memory for the %dx%d heat image", w, h);
     for (i = 0; i < n; i++) {
         double e = (fabs((double)a[3 * i] - b[3 * i]) + fabs((double)a[3 * i + 1] - b[3 * i + 1]) +
                     fabs((double)a[3 * i + 2] - b[3 * i + 2])) / 3;
@@ -2685,7 +2812,9 @@ static vr_status write_heat_image(const char *path, int w, int h, const float *a
         rgb[3 * i + 2] = (float)c.z;
     }
     st = vr_write_image(path, w, h, rgb, err);
-    if (!st) printf("heat image %s: black = 0, white = %.4g (mean absolute error over R, G, B)\n", path, max_error);
+    if (!st)
+        printf("heat image %s: black = 0, white = %.4g (mean absolute error over R, G, B)\n",
+               printable(path, q, sizeof q), max_error);
     free(rgb);
     return st;
 }
@@ -2729,29 +2858,26 @@ static channel_errors errors_of(const float *a, const float *b, size_t n, int c)
 static int diff_images(const char *a_path, const char *b_path, const char *heat_path)
 {
     float *a = NULL, *b = NULL;
-    int wa, ha, wb, hb, c, status = 2;
+    int wa, ha, wb, hb, c, status;
+    char qa[QUOTE_SIZE], qb[QUOTE_SIZE];
     vr_error err;
-    if (vr_read_exr(a_path, &wa, &ha, &a, &err) || vr_read_exr(b_path, &wb, &hb, &b, &err)) {
-        vr_error_print(&err);
-        status = 1;
+    vr_status st = vr_read_exr(a_path, &wa, &ha, &a, &err);
+    if (!st) st = vr_read_exr(b_path, &wb, &hb, &b, &err);
+    if (st) {
+        status = cli_report(st, &err);
     } else if (wa != wb || ha != hb) {
-        fprintf(stderr, "volren diff: %s is %dx%d but %s is %dx%d\n", a_path, wa, ha, b_path, wb, hb);
+        status = cli_fail(VR_ERR_USAGE, a_path, "%dx%d pixels, but %s has %dx%d; diff compares images of one size",
+                          wa, ha, printable(b_path, qb, sizeof qb), wb, hb);
     } else {
         printf("channel  rmse        rel_rmse    mean_abs    max_abs     rel_mse     bias        (%s vs %s)\n",
-               a_path, b_path);
+               printable(a_path, qa, sizeof qa), printable(b_path, qb, sizeof qb));
         for (c = 0; c < 3; c++) {
             channel_errors e = errors_of(a, b, (size_t)wa * ha, c);
             printf("%c        %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g %-11.4g\n", "RGB"[c], e.rmse, e.rel_rmse,
                    e.mean_abs, e.max_abs, e.rel_mse, e.bias);
         }
         status = 0;
-        if (heat_path) {
-            vr_status st = write_heat_image(heat_path, wa, ha, a, b, &err);
-            if (st) {
-                vr_error_print(&err);
-                status = vr_status_exit_code(st);
-            }
-        }
+        if (heat_path && (st = write_heat_image(heat_path, wa, ha, a, b, &err))) status = cli_report(st, &err);
     }
     free(a);
     free(b);
@@ -2777,24 +2903,22 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
     vr_status st;
     const vr_object *o;
     float *values;
+    char q[QUOTE_SIZE], q_out[QUOTE_SIZE];
     long res;
     int i, size[3];
-    if (!parse_count(res_arg, 1, 406, &res))  /* 406^3 < VR_MAX_GRID_VOXELS */
-        return usage_error("bake: RES is a whole number from 1 to 406, not '%s'", res_arg);
-    if ((st = vr_scene_load(scene_path, &s, &err))) {
-        vr_error_print(&err);
-        return vr_status_exit_code(st);
-    }
+    if (!parse_count(res_arg, 1, VR_MAX_BAKE_RES, &res))
+        return cli_fail(VR_ERR_USAGE, NULL, "bake: RES is a whole number from 1 to %d, not '%s'", VR_MAX_BAKE_RES,
+                        printable(res_arg, q, sizeof q));
+    if ((st = vr_scene_load(scene_path, &s, &err))) return cli_report(st, &err);
     if (!(o = holder_of(s, medium))) {
-        fprintf(stderr, "%s: no object holds a medium named '%s'\n", scene_path, medium);
         vr_scene_free(s);
-        return vr_status_exit_code(VR_ERR_USAGE);
+        return cli_fail(VR_ERR_USAGE, scene_path, "no object holds a medium named '%s'", printable(medium, q, sizeof q));
     }
     size[0] = size[1] = size[2] = (int)res;
-    values = malloc((size_t)res * (size_t)res * (size_t)res * sizeof *values);
+    values = alloc((size_t)res * (size_t)res * (size_t)res * sizeof *values);
     if (!values) {
         vr_scene_free(s);
-        return vr_status_exit_code(VR_ERR_NOMEM);
+        return cli_fail(VR_ERR_NOMEM, out, "no memory for %ldx%ldx%ld voxels", res, res, res);
     }
 #pragma omp parallel for schedule(dynamic, 1)
     for (i = 0; i < (int)res; i++) {  /* one z slice each */
@@ -2808,18 +2932,18 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
             }
     }
     st = vr_grid_write(out, size, values, o->min, o->max, &err);
-    if (st) vr_error_print(&err);
-    else fprintf(stderr, "volren: baked '%s' (line %d) into %s: %ldx%ldx%ld voxels\n", medium, o->line, out,
-                 res, res, res);
+    if (!st)
+        fprintf(stderr, "volren: baked '%s' (line %d) into %s: %ldx%ldx%ld voxels\n", printable(medium, q, sizeof q),
+                o->line, printable(out, q_out, sizeof q_out), res, res, res);
     free(values);
     vr_scene_free(s);
-    return vr_status_exit_code(st);
+    return st ? cli_report(st, &err) : 0;
 }
 
 int vr_main(int argc, char **argv)
 {
     const char *scene_path = NULL, *out_path = NULL;
-    char out_default[4096];
+    char out_default[4096], q[QUOTE_SIZE];
     vr_options opt;
     vr_scene *scene = NULL;
     vr_error err;
@@ -2827,7 +2951,7 @@ int vr_main(int argc, char **argv)
     float *rgb = NULL;
     progress_bar bar;
     struct sigaction sa, old_int, old_term;
-    int quiet = 0, show_stats = 0, aov = 0, i, spp, threads = 1, width = 0;
+    int quiet = 0, show_stats = 0, aov = 0, i, spp, threads = 1, width = 0, status = 0;
     vr_stats stats;
     double seconds;
     long value;
@@ -2835,11 +2959,11 @@ int vr_main(int argc, char **argv)
     memset(&opt, 0, sizeof opt);
     if (argc >= 2 && strcmp(argv[1], "diff") == 0) {
         if (!(argc == 4 || (argc == 6 && strcmp(argv[4], "-o") == 0)))
-            return usage_error("usage: volren diff A.exr B.exr [-o heat.png]%s", "");
+            return cli_fail(VR_ERR_USAGE, NULL, "usage: volren diff A.exr B.exr [-o heat.png]");
         return diff_images(argv[2], argv[3], argc == 6 ? argv[5] : NULL);
     }
     if (argc >= 2 && strcmp(argv[1], "bake") == 0) {
-        if (argc != 6) return usage_error("usage: volren bake SCENE MEDIUM RES OUT.vol%s", "");
+        if (argc != 6) return cli_fail(VR_ERR_USAGE, NULL, "usage: volren bake SCENE MEDIUM RES OUT.vol");
         return bake(argv[2], argv[3], argv[4], argv[5]);
     }
     for (i = 1; i < argc; i++) {
@@ -2858,31 +2982,34 @@ int vr_main(int argc, char **argv)
         } else if (strcmp(a, "--aov") == 0) {
             aov = 1;
         } else if (strcmp(a, "-o") == 0) {
-            if (!has_value) return usage_error("%s needs a file name", a);
+            if (!has_value) return cli_fail(VR_ERR_USAGE, NULL, "%s needs a file name", a);
             out_path = argv[++i];
         } else if (strcmp(a, "--spp") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SPP, &value))
-                return usage_error("--spp needs a whole number from 1 to 65536%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--spp needs a whole number from 1 to %d", VR_MAX_SPP);
             opt.spp = (int)value;
         } else if (strcmp(a, "--width") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SIDE, &value))
-                return usage_error("--width needs a whole number from 1 to 16384%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--width needs a whole number from 1 to %d", VR_MAX_SIDE);
             width = (int)value;
         } else if (strcmp(a, "--threads") == 0) {
-            if (!has_value || !parse_count(argv[++i], 1, 1024, &value))
-                return usage_error("--threads needs a whole number from 1 to 1024%s", "");
+            if (!has_value || !parse_count(argv[++i], 1, VR_MAX_THREADS, &value))
+                return cli_fail(VR_ERR_USAGE, NULL, "--threads needs a whole number from 1 to %d", VR_MAX_THREADS);
             opt.threads = (int)value;
         } else if (strcmp(a, "--seed") == 0) {
             char *end;
             if (!has_value || !isdigit((unsigned char)argv[i + 1][0]))
-                return usage_error("--seed needs a whole number >= 0%s", "");
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number from 0 to %llu",
+                                (unsigned long long)UINT64_MAX);
             errno = 0;
             opt.seed = strtoull(argv[++i], &end, 10);
-            if (*end || errno) return usage_error("--seed needs a whole number >= 0, not '%s'", argv[i]);
+            if (*end || errno)
+                return cli_fail(VR_ERR_USAGE, NULL, "--seed needs a whole number from 0 to %llu, not '%s'",
+                                (unsigned long long)UINT64_MAX, printable(argv[i], q, sizeof q));
         } else if (a[0] == '-' && a[1] != '\0') {
-            return usage_error("unknown option '%s'", a);
+            return cli_fail(VR_ERR_USAGE, NULL, "unknown option '%s'", printable(a, q, sizeof q));
         } else if (scene_path) {
-            return usage_error("one scene at a time ('%s' is a second one)", a);
+            return cli_fail(VR_ERR_USAGE, NULL, "one scene at a time ('%s' is a second one)", printable(a, q, sizeof q));
         } else {
             scene_path = a;
         }
@@ -2890,47 +3017,43 @@ int vr_main(int argc, char **argv)
 #ifndef _OPENMP
     if (opt.threads > 1)
         fprintf(stderr, "volren: this build has no OpenMP, so it renders on 1 thread, not %d "
-                        "(README.md, 'Building': a compiler with OpenMP)\n", opt.threads);
+                        "(README.md, 'Building elsewhere')\n", opt.threads);
 #endif
-    if (!scene_path) return usage_error("no scene given%s; try: volren scenes/default.scene", "");
+    if (!scene_path) return cli_fail(VR_ERR_USAGE, NULL, "no scene given; try: volren scenes/default.scene");
     if (!out_path) {
         default_output(scene_path, out_default, sizeof out_default);
         out_path = out_default;
     }
     if (!vr_image_format_known(out_path))
-        return usage_error("cannot tell the format of '%s': name it .png or .exr", out_path);
+        return cli_fail(VR_ERR_USAGE, NULL, "cannot tell the format of '%s': name it .png or .exr",
+                        printable(out_path, q, sizeof q));
     if (aov && !ends_with(out_path, ".exr"))
-        return usage_error("--aov writes layers, which need an EXR file: use -o NAME.exr, not '%s'", out_path);
-    if (!folder_writable(out_path)) {
-        fprintf(stderr, "%s: cannot write to its folder: %s\n", out_path, strerror(errno));
-        return vr_status_exit_code(VR_ERR_IO);
-    }
+        return cli_fail(VR_ERR_USAGE, NULL, "--aov writes layers, which need an EXR file: use -o NAME.exr, not '%s'",
+                        printable(out_path, q, sizeof q));
+    if (!folder_writable(out_path))
+        return cli_fail(VR_ERR_IO, out_path, "cannot write to its folder: %s", strerror(errno));
 
-    st = vr_scene_load(scene_path, &scene, &err);
-    if (st) {
-        if (st == VR_ERR_NOMEM) fprintf(stderr, "volren: %s\n", vr_status_message(st));
-        else vr_error_print(&err);
-        return vr_status_exit_code(st);
-    }
+    if ((st = vr_scene_load(scene_path, &scene, &err))) return cli_report(st, &err);
     if (width) {  /* the height follows; both stay within the limits */
         double height = floor((double)width * scene->height / scene->width + 0.5);
         if (height < 1) height = 1;
         if (height > VR_MAX_SIDE || (double)width * height > (double)VR_MAX_PIXELS) {
-            fprintf(stderr, "volren: --width %d makes the image %dx%.0f pixels, beyond the limits\n", width, width, height);
             vr_scene_free(scene);
-            return vr_status_exit_code(VR_ERR_USAGE);
+            return cli_fail(VR_ERR_USAGE, NULL, "--width %d makes the image %dx%.0f pixels; each side is 1..%d, "
+                            "at most %ld pixels in all", width, width, height, VR_MAX_SIDE, (long)VR_MAX_PIXELS);
         }
         scene->width = width;
         scene->height = (int)height;
     }
-    rgb = malloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
-    if (aov) opt.aov = malloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
+    rgb = alloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
+    if (aov) opt.aov = alloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
     if (!rgb || (aov && !opt.aov)) {
+        status = cli_fail(VR_ERR_NOMEM, NULL, "no memory for a %dx%d image%s", scene->width, scene->height,
+                          aov ? " and its layers" : "");
         free(rgb);
         free(opt.aov);
-        fprintf(stderr, "volren: no memory for a %dx%d image\n", scene->width, scene->height);
         vr_scene_free(scene);
-        return vr_status_exit_code(VR_ERR_NOMEM);
+        return status;
     }
 
     /* SIGINT/SIGTERM stop the render; the old image, if any, stays. */
@@ -2948,7 +3071,7 @@ int vr_main(int argc, char **argv)
         opt.progress = draw_progress;
         opt.progress_user = &bar;
     }
-    st = vr_render(scene, &opt, rgb);
+    st = vr_render(scene, &opt, rgb, &err);
     seconds = seconds_since(&bar.start);
     if (st == VR_OK)
         st = aov ? vr_write_aov(out_path, scene->width, scene->height, rgb, opt.aov, &err)
@@ -2961,13 +3084,14 @@ int vr_main(int argc, char **argv)
     threads = opt.threads ? opt.threads : omp_get_max_threads();
 #endif
     if (st == VR_ERR_CANCEL) {
-        fprintf(stderr, "\nvolren: interrupted; %s was not written\n", out_path);
+        if (opt.progress) fputc('\n', stderr);  /* below the progress bar */
+        status = cli_fail(st, NULL, "interrupted; %s was not written", printable(out_path, q, sizeof q));
     } else if (st) {
-        vr_error_print(&err);
+        status = cli_report(st, &err);
     } else if (!quiet) {
         double samples = (double)scene->width * scene->height * spp;
         fprintf(stderr, "volren: wrote %s (%dx%d, %d spp) in %.2f s, %.2f M samples/s, %d thread%s\n",
-                out_path, scene->width, scene->height, spp, seconds, samples / seconds / 1e6,
+                printable(out_path, q, sizeof q), scene->width, scene->height, spp, seconds, samples / seconds / 1e6,
                 threads, threads == 1 ? "" : "s");
     }
     if (st == VR_OK && show_stats) {
@@ -2980,7 +3104,7 @@ int vr_main(int argc, char **argv)
     free(rgb);
     free(opt.aov);
     vr_scene_free(scene);
-    return vr_status_exit_code(st);
+    return status;
 }
 
 #ifndef VR_NO_MAIN

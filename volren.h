@@ -37,10 +37,14 @@
 
    ERRORS
    Every function that can fail returns a vr_status; its results go to
-   out-parameters that are left untouched on failure. Scene and I/O errors
-   also fill a caller-supplied vr_error with the file, the line (0 when none
-   applies) and a one-line message that says how to fix the problem;
-   vr_error_print() prints it as "FILE:LINE: message". No global error state.
+   out-parameters that are left untouched on failure. Every failing status,
+   out of memory included, also fills a caller-supplied vr_error with the
+   file ("" when none), the line (0 when none applies) and a one-line
+   message that says how to fix the problem; vr_error_print() prints it as
+   "volren: FILE:LINE: message", and the command line prints every failure
+   so. A message shows the input it quotes (and the file name) as printable
+   ASCII, any other byte as \xNN, so that no input can send escape
+   sequences to a terminal. No global error state.
 
    MEMORY
    vr_scene_load/vr_scene_parse allocate the scene: free it with
@@ -80,6 +84,8 @@
 #define VR_MAX_CACHE_RES   256       /* light cache nodes per axis */
 #define VR_MAX_GRID_VOXELS (1L << 26) /* voxels in one grid file (256 MiB of floats) */
 #define VR_MAX_CACHE_NODES (1L << 25) /* light cache nodes in all (x 12 bytes: 384 MiB) */
+#define VR_MAX_THREADS     1024      /* OpenMP threads of volren --threads */
+#define VR_MAX_BAKE_RES    406       /* voxels per axis of volren bake: 406^3 <= VR_MAX_GRID_VOXELS */
 
 /* >>status: one list, so codes, exit codes and messages cannot drift apart.
    X(code, process exit status, message) */
@@ -95,9 +101,10 @@
 typedef enum { VR_STATUS_LIST(VR_STATUS_ENUM) VR_STATUS_COUNT } vr_status;
 #undef VR_STATUS_ENUM
 
-/* Where and why something failed; filled only when a call fails. */
+/* Where and why something failed; filled only when a call fails. Both
+   strings are printable ASCII (0x20..0x7e): other bytes show as \xNN. */
 typedef struct {
-    char file[256];     /* scene or image path ("" when none) */
+    char file[256];     /* scene or image path as shown ("" when none) */
     int  line;          /* 1-based scene line, 0 when not about a line */
     char message[512];  /* one line, no trailing newline */
 } vr_error;
@@ -192,7 +199,8 @@ typedef struct {
 const char *vr_status_message(vr_status status);
 int vr_status_exit_code(vr_status status);
 
-/* Prints "FILE:LINE: message" (or "FILE: message" when line is 0) to stderr. */
+/* Prints one line to stderr: "volren: FILE:LINE: message", without "LINE:"
+   when line is 0 and without "FILE:" when file is "". */
 void vr_error_print(const vr_error *err);
 
 /* Parses scene text of len bytes (need not be NUL-terminated); name is the
@@ -240,8 +248,9 @@ typedef struct {
 /* Renders the scene into rgb (width * height * 3 floats, linear radiance).
    opt may be NULL for defaults. Returns VR_ERR_CANCEL when *cancel became
    nonzero (rgb is then incomplete), VR_ERR_USAGE for an spp outside
-   1..VR_MAX_SPP. */
-vr_status vr_render(const vr_scene *scene, const vr_options *opt, float *rgb);
+   1..VR_MAX_SPP, VR_ERR_NOMEM when the light cache cannot be allocated;
+   each fills err (file ""). */
+vr_status vr_render(const vr_scene *scene, const vr_options *opt, float *rgb, vr_error *err);
 
 /* Writes an image; the format follows the extension: ".png" is 8-bit sRGB
    (radiance clamped to [0, 1]), ".exr" is 32-bit float linear RGB (ZIP).

@@ -1,9 +1,11 @@
 /* tests/test_volren.c - volren's cmocka suite. It includes volren.c to reach
    the static math, so each test can check one equation of docs/theory.md
    against a closed form or an independent quadrature. Run: make test */
+#define VR_TEST_ALLOC  /* alloc_countdown makes an allocation of volren.c fail */
 #include "../volren.c"
 
 #include <dirent.h>
+#include <fcntl.h>
 #include <setjmp.h>
 #include <stddef.h>
 #include <sys/wait.h>
@@ -78,12 +80,13 @@ static double relative_rmse(const float *a, const float *b, size_t n)
 static float *render_with(const vr_scene *s, int threads, uint64_t seed)
 {
     vr_options opt;
+    vr_error err;
     float *rgb = malloc((size_t)s->width * s->height * 3 * sizeof *rgb);
     memset(&opt, 0, sizeof opt);
     opt.threads = threads;
     opt.seed = seed;
     assert_non_null(rgb);
-    assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
     return rgb;
 }
 
@@ -619,13 +622,14 @@ static void light_cache_image_should_match_brute_force_within_one_percent(void *
     vr_scene *s = scene_of(PUFF_SCENE);
     vr_stats stats;
     vr_options opt;
+    vr_error err;
     size_t i, n = (size_t)24 * 18 * 3;
     float *cached = malloc(n * sizeof *cached), *brute;
     double error, mean = 0;
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.stats = &stats;
-    assert_int_equal(vr_render(s, &opt, cached), VR_OK);
+    assert_int_equal(vr_render(s, &opt, cached, &err), VR_OK);
     assert_true(stats.shadow_rays == 0);  /* O(N): every T_shadow came from the grid */
     s->march.light_cache = 0;
     brute = render_with(s, 0, 0);
@@ -1003,14 +1007,21 @@ static void render_should_stop_when_cancelled(void **state)
     vr_scene *s = small_scene("scenes/default.scene", 40, 30, 1);
     volatile sig_atomic_t cancel = 1;
     vr_options opt;
+    vr_error err;
     float *rgb = malloc((size_t)40 * 30 * 3 * sizeof *rgb);
+    char range[64];
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.cancel = &cancel;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_ERR_CANCEL);
+    memset(&err, 0, sizeof err);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_ERR_CANCEL);
+    assert_non_null(strstr(err.message, "interrupted"));
     opt.cancel = NULL;
     opt.spp = VR_MAX_SPP + 1;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_ERR_USAGE);
+    memset(&err, 0, sizeof err);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_ERR_USAGE);
+    snprintf(range, sizeof range, "out of range: 1..%d", VR_MAX_SPP);
+    assert_non_null(strstr(err.message, range));
     free(rgb);
     vr_scene_free(s);
 }
@@ -1289,6 +1300,69 @@ static void overlong_lines_and_binary_files_should_be_refused(void **state)
     free(text);
 }
 
+static void printable_should_escape_other_bytes_and_cut_long_text(void **state)
+{
+    char buf[QUOTE_SIZE], small[8];
+    char *text = malloc(3 * QUOTE_SIZE);
+    (void)state;
+    assert_string_equal(printable("sphere -1.5e3 '#'", buf, sizeof buf), "sphere -1.5e3 '#'");
+    assert_string_equal(printable("\x1b[2J\t\x7f\xc3\xa9", buf, sizeof buf), "\\x1b[2J\\x09\\x7f\\xc3\\xa9");
+    assert_string_equal(printable("1234567", small, sizeof small), "1234567");  /* fits exactly */
+    assert_string_equal(printable("12345678", small, sizeof small), "1234...");
+    assert_string_equal(printable("\x01\x02", small, sizeof small), "\\x01...");  /* no escape is split */
+    memset(text, '\x1b', 3 * QUOTE_SIZE - 1);
+    text[3 * QUOTE_SIZE - 1] = '\0';
+    assert_int_equal(strlen(printable(text, buf, sizeof buf)), sizeof buf - 1);
+    assert_true(all_printable(buf));
+    free(text);
+}
+
+/* A scene of binary garbage: its bytes appear in messages as \xNN, never
+   raw (an ESC sequence would reach the terminal that shows the message). */
+static void scene_messages_should_show_control_bytes_as_escapes(void **state)
+{
+    static const struct { const char *text; const char *shown; } cases[] = {
+        {CAM "\x1b[2J\x1b]0;owned\x07sphere center 0 0 0 radius 1\n", "unknown keyword '\\x1b[2J\\x1b]0;owned\\x07sphere'"},
+        {CAM "march jitter \x1b[31mon\n", "'jitter' is 'on' or 'off', not '\\x1b[31mon'"},
+        {CAM "march transmittance \x1b[5m\n", "not '\\x1b[5m'"},
+        {"image 320 \x1b" "c\n" CAM, "'\\x1bc' is not a finite number"},
+        {CAM "light point position 0 0 \x1b[A intensity 1 1 1\n", "'\\x1b[A' is not a finite number"},
+        {CAM "light point position 0 0 0 intensity 1 1 1 \x1b[Acolour 1\n", "unknown attribute '\\x1b[Acolour'"},
+        {CAM "sphere center 0 0 0 radius 1 material \x9b" "31m\n",
+         "undefined material '\\x9b31m'; define it on a line above: 'material \\x9b31m diffuse R G B'"},
+        {CAM "medium f\x7f" "og sigma_a 1 1 1 sigma_s 0 0 0\n", "name 'f\\x7fog' has the character '\\x7f'"},
+        {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density \x1b[8m\n", "unknown density '\\x1b[8m'"},
+        {CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid \x1b[2J.vol\n", "grid \\x1b[2J.vol: cannot open it"},
+    };
+    char *text = malloc(VR_MAX_LINE + 64), q[QUOTE_SIZE];
+    size_t i, len;
+    vr_scene *s = NULL;
+    vr_error err;
+    (void)state;
+    for (i = 0; i < COUNT(cases); i++) {
+        memset(&err, 0, sizeof err);
+        assert_int_equal(vr_scene_parse(cases[i].text, (long)strlen(cases[i].text), "bad.scene", &s, &err),
+                         VR_ERR_SCENE);
+        if (!strstr(err.message, cases[i].shown) || !all_printable(err.message))
+            fail_msg("case %zu: got '%s'\nexpected ...%s...", i, printable(err.message, q, sizeof q),
+                     cases[i].shown);
+    }
+    /* a long token of control bytes is cut, and the hint after it stays */
+    len = (size_t)snprintf(text, VR_MAX_LINE + 64, "%s", CAM);
+    memset(text + len, '\x01', VR_MAX_LINE - 16);
+    len += VR_MAX_LINE - 16;
+    len += (size_t)snprintf(text + len, 16, " 1 2\n");
+    assert_int_equal(vr_scene_parse(text, (long)len, "bad.scene", &s, &err), VR_ERR_SCENE);
+    assert_true(all_printable(err.message));
+    assert_non_null(strstr(err.message, "\\x01\\x01...'; a line starts with one of: image spp camera"));
+    assert_non_null(strstr(err.message, "sphere box"));
+    /* so is the file name */
+    assert_int_equal(vr_scene_parse("spp 0\n", 6, "evil\x1b]2;x\x07.scene", &s, &err), VR_ERR_SCENE);
+    assert_string_equal(err.file, "evil\\x1b]2;x\\x07.scene");
+    assert_null(s);
+    free(text);
+}
+
 /* Every seed of the fuzzer and every input it once crashed on. */
 static void fuzz_inputs_should_parse_or_fail_cleanly(void **state)
 {
@@ -1355,12 +1429,13 @@ static regression compare_with_reference(vr_scene *s, const float *ref, uint64_t
     regression result;
     int k, passed = 0;
     vr_options opt;
+    vr_error err;
     float *rgb = malloc(n * sizeof *rgb);
     memset(&opt, 0, sizeof opt);
     opt.spp = RUN_SPP;
     for (k = 0; k < RUNS; k++) {
         opt.seed = seed + (uint64_t)k;
-        assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+        assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
         for (i = 0; i < n; i++) {
             sum[i] += rgb[i];
             sum2[i] += (double)rgb[i] * rgb[i];
@@ -1575,19 +1650,68 @@ static void failed_writes_should_leave_no_file(void **state)
     assert_int_equal(files_in(tmpdir), 0);
 }
 
-/* vr_main with the given arguments, a NULL-terminated list. */
-static int run_cli(const char *first, ...)
+/* vr_main with the arguments first and then those of ap, up to a NULL. */
+static int run_cli_list(const char *first, va_list ap)
 {
     char *argv[16];
     int argc = 0;
     const char *arg;
-    va_list ap;
     argv[argc++] = (char *)"volren";
-    va_start(ap, first);
     for (arg = first; arg && argc < 15; arg = va_arg(ap, const char *)) argv[argc++] = (char *)arg;
-    va_end(ap);
     argv[argc] = NULL;
     return vr_main(argc, argv);
+}
+
+/* vr_main with the given arguments, a NULL-terminated list. */
+static int run_cli(const char *first, ...)
+{
+    va_list ap;
+    int status;
+    va_start(ap, first);
+    status = run_cli_list(first, ap);
+    va_end(ap);
+    return status;
+}
+
+/* run_cli, with what it writes to stderr caught in out (size bytes). */
+static int run_cli_stderr(char *out, size_t size, const char *first, ...)
+{
+    char path[128];
+    FILE *f;
+    va_list ap;
+    int saved, fd, status;
+    size_t n;
+    snprintf(path, sizeof path, "%s/stderr.txt", tmpdir);
+    fflush(stderr);
+    saved = dup(2);
+    fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    assert_true(saved >= 0 && fd >= 0);
+    dup2(fd, 2);
+    close(fd);
+    va_start(ap, first);
+    status = run_cli_list(first, ap);
+    va_end(ap);
+    fflush(stderr);
+    dup2(saved, 2);
+    close(saved);
+    f = fopen(path, "rb");
+    assert_non_null(f);
+    n = fread(out, 1, size - 1, f);
+    out[n] = '\0';
+    fclose(f);
+    unlink(path);
+    return status;
+}
+
+/* 1 when out is one line, "volren: " and printable ASCII, as the CLI's every failure. */
+static int one_printable_line(const char *out)
+{
+    size_t n = strlen(out);
+    char line[1024];
+    if (n == 0 || n >= sizeof line || out[n - 1] != '\n' || strncmp(out, "volren: ", 8) != 0) return 0;
+    memcpy(line, out, n - 1);
+    line[n - 1] = '\0';
+    return all_printable(line);
 }
 
 /* ----------------------------------------------------------------------
@@ -1814,7 +1938,7 @@ static void aov_radiance_layers_should_add_up_to_the_beauty_image(void **state)
     (void)state;
     memset(&opt, 0, sizeof opt);
     opt.aov = aov;
-    assert_int_equal(vr_render(s, &opt, rgb), VR_OK);
+    assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
     for (i = 0; i < n; i++)
         for (c = 0; c < 3; c++) {
             const float *px = aov + VR_AOV_CHANNELS * i;
@@ -1838,6 +1962,62 @@ static void aov_radiance_layers_should_add_up_to_the_beauty_image(void **state)
     unlink(path);
     free(rgb); free(aov); free(back);
     vr_scene_free(s);
+}
+
+/* Runs call, an expression of type vr_status that fills err, with its 1st,
+   2nd, ... allocation failing (alloc_countdown), until it makes fewer
+   allocations than that and succeeds: each failing run must return
+   VR_ERR_NOMEM with a printable message in err, and free what it took (the
+   sanitizer build reports a leak). */
+#define assert_each_failed_allocation_reported(call, err)                                    \
+    do {                                                                                     \
+        long n_;                                                                             \
+        vr_status st_;                                                                       \
+        for (n_ = 1;; n_++) {                                                                \
+            memset(&(err), 0, sizeof(err));                                                  \
+            alloc_countdown = n_;                                                            \
+            st_ = (call);                                                                    \
+            if (alloc_countdown > 0) break;  /* fewer than n_ allocations: none failed */    \
+            if (st_ != VR_ERR_NOMEM || !(err).message[0] || !all_printable((err).message))   \
+                fail_msg("%s, allocation %ld failing: status %d, message '%s'", #call, n_,   \
+                         (int)st_, (err).message);                                           \
+        }                                                                                    \
+        alloc_countdown = 0;                                                                 \
+        assert_int_equal(st_, VR_OK);                                                        \
+        if (n_ == 1) fail_msg("%s allocates nothing", #call);                                \
+    } while (0)
+
+static void failed_allocations_should_return_nomem_with_a_message(void **state)
+{
+    vr_scene *s = scene_of(PUFF_SCENE), *loaded = NULL;  /* its light cache is allocated by vr_render */
+    size_t n = (size_t)24 * 18;
+    float *rgb = calloc(n * 3, sizeof *rgb), *aov = calloc(n * VR_AOV_CHANNELS, sizeof *aov);
+    float *back = NULL, *values = NULL, ones[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    int32_t size[3] = {2, 2, 2};
+    char exr[128], png[128], grid[128], scene[128], text[512];
+    int w, h, dims[3];
+    vr_error err;
+    (void)state;
+    snprintf(exr, sizeof exr, "%s/nomem.exr", tmpdir);
+    snprintf(png, sizeof png, "%s/nomem.png", tmpdir);
+    snprintf(grid, sizeof grid, "%s/nomem.vol", tmpdir);
+    snprintf(scene, sizeof scene, "%s/nomem.scene", tmpdir);
+    write_grid_file(grid, "VOL", 3, 1, size, 1, ones, 8);
+    snprintf(text, sizeof text, CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid %s\n"
+                                    "sphere center 0 0 0 radius 1 medium m\n", grid);
+    write_file(scene, text);
+    assert_each_failed_allocation_reported(vr_render(s, NULL, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_write_aov(exr, 24, 18, rgb, aov, &err), err);
+    assert_each_failed_allocation_reported(write_heat_image(png, 24, 18, rgb, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_write_image(png, 24, 18, rgb, &err), err);
+    assert_each_failed_allocation_reported(vr_read_exr(exr, &w, &h, &back, &err), err);
+    assert_each_failed_allocation_reported(vr_grid_read(grid, dims, &values, &err), err);
+    assert_each_failed_allocation_reported(vr_scene_load(scene, &loaded, &err), err);  /* text, scene, grid */
+    free(back); free(values); free(rgb); free(aov);
+    vr_scene_free(loaded);
+    vr_scene_free(s);
+    unlink(exr); unlink(png); unlink(grid); unlink(scene);
+    assert_int_equal(files_in(tmpdir), 0);  /* no temporary file left */
 }
 
 static const char tiny_scene[] = "image 8 6\nspp 1\ncamera eye 0 1 5 target 0 0 0\n"
@@ -1892,6 +2072,111 @@ static void cli_should_exit_with_documented_codes(void **state)
     stbi_image_free(img);
     assert_true(heat_colour(0).x == 0 && heat_colour(1).x == 1 && heat_colour(0.5).x > heat_colour(0.4).x);
     unlink(scene); unlink(bad); unlink(out); unlink(exr);
+}
+
+/* Arguments, and a scene, of control bytes and escape sequences: every
+   message is one line of printable ASCII, the bytes shown as \xNN. */
+static void cli_messages_should_show_control_bytes_as_escapes(void **state)
+{
+    char scene[128], evil[128], out[128], bad_out[128], q[QUOTE_SIZE], err[1024];
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(evil, sizeof evil, "%s/evil.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.png", tmpdir);
+    snprintf(bad_out, sizeof bad_out, "%s/out\x1b[2J.jpg", tmpdir);
+    write_file(scene, tiny_scene);
+    write_file(evil, "camera eye 0 0 5 target 0 0 0\n\x1b]0;owned\x07 center 0 0 0\n");
+#define EXPECT_MESSAGE(status, piece, ...)                                                      \
+    do {                                                                                        \
+        assert_int_equal(run_cli_stderr(err, sizeof err, __VA_ARGS__, NULL), status);         \
+        if (!one_printable_line(err) || !strstr(err, piece))                                    \
+            fail_msg("got '%s'\nexpected one line with ...%s...", printable(err, q, sizeof q), piece); \
+    } while (0)
+    EXPECT_MESSAGE(2, "volren: unknown option '--\\x1b[31mbogus' (see volren --help)", "--\x1b[31mbogus", scene);
+    EXPECT_MESSAGE(2, "one scene at a time ('\\x9b" "31m' is a second one)", scene, "\x9b" "31m");
+    EXPECT_MESSAGE(2, "--seed needs a whole number from 0 to 18446744073709551615, not '7\\x07'", "--seed", "7\x07", scene);
+    EXPECT_MESSAGE(2, "cannot tell the format of '", "-o", bad_out, scene);
+    EXPECT_MESSAGE(2, "out\\x1b[2J.jpg': name it .png or .exr", "-o", bad_out, scene);
+    EXPECT_MESSAGE(1, "/no/such\\x1b]0;x\\x07.scene: cannot open the scene", "-o", out, "/no/such\x1b]0;x\x07.scene");
+    EXPECT_MESSAGE(2, "evil.scene:2: unknown keyword '\\x1b]0;owned\\x07'", "-q", "-o", out, evil);
+    EXPECT_MESSAGE(2, "bake: RES is a whole number from 1 to", "bake", scene, "fog", "\x1b[5m", out);
+    EXPECT_MESSAGE(2, "not '\\x1b[5m'", "bake", scene, "fog", "\x1b[5m", out);
+    EXPECT_MESSAGE(2, "tiny.scene: no object holds a medium named 'f\\x1bog'", "bake", scene, "f\x1bog", "8", out);
+    EXPECT_MESSAGE(1, "such\\x1b[0m.exr: cannot read it", "diff", "/no/such\x1b[0m.exr", "/no/such.exr");
+#undef EXPECT_MESSAGE
+    unlink(scene); unlink(evil);
+    assert_int_equal(files_in(tmpdir), 0);  /* no image written */
+}
+
+/* Each limit of the command line, from its VR_MAX_* constant. */
+static void cli_usage_errors_should_name_the_limits(void **state)
+{
+    char scene[128], out[128], err[1024], piece[128];
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.vol", tmpdir);
+    write_file(scene, tiny_scene);
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--spp", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--spp needs a whole number from 1 to %d (see volren --help)", VR_MAX_SPP);
+    assert_non_null(strstr(err, piece));
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--width", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--width needs a whole number from 1 to %d", VR_MAX_SIDE);
+    assert_non_null(strstr(err, piece));
+    snprintf(piece, sizeof piece, "%d", VR_MAX_SIDE);  /* 8x6 at the widest side: too many pixels */
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--width", piece, scene, NULL), 2);
+    snprintf(piece, sizeof piece, "each side is 1..%d, at most %ld pixels in all", VR_MAX_SIDE, (long)VR_MAX_PIXELS);
+    assert_non_null(strstr(err, piece));
+    assert_int_equal(run_cli_stderr(err, sizeof err, "--threads", "0", scene, NULL), 2);
+    snprintf(piece, sizeof piece, "--threads needs a whole number from 1 to %d", VR_MAX_THREADS);
+    assert_non_null(strstr(err, piece));
+    snprintf(piece, sizeof piece, "%d", VR_MAX_BAKE_RES + 1);
+    assert_int_equal(run_cli_stderr(err, sizeof err, "bake", scene, "fog", piece, out, NULL), 2);
+    snprintf(piece, sizeof piece, "bake: RES is a whole number from 1 to %d, not '%d'", VR_MAX_BAKE_RES,
+             VR_MAX_BAKE_RES + 1);
+    assert_non_null(strstr(err, piece));
+    /* bake's largest grid is one that 'density grid' reads back */
+    assert_true(pow(VR_MAX_BAKE_RES, 3) <= (double)VR_MAX_GRID_VOXELS);
+    assert_true(pow(VR_MAX_BAKE_RES + 1, 3) > (double)VR_MAX_GRID_VOXELS);
+    unlink(scene);
+    assert_int_equal(files_in(tmpdir), 0);
+}
+
+/* The command line with each of its allocations failing in turn: exit 1,
+   and one line that says what it could not allocate. */
+static void cli_should_report_each_failed_allocation_in_one_line(void **state)
+{
+    char scene[128], out[128], exr[128], heat[128], grid[128], err[1024], q[QUOTE_SIZE];
+    const char *const runs[][6] = {
+        {"-q", "-o", out, scene, NULL},
+        {"-q", "--aov", "-o", exr, scene, NULL},
+        {"diff", exr, exr, "-o", heat, NULL},
+        {"bake", scene, "fog", "4", grid, NULL},
+    };
+    size_t r;
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(out, sizeof out, "%s/out.png", tmpdir);
+    snprintf(exr, sizeof exr, "%s/out.exr", tmpdir);
+    snprintf(heat, sizeof heat, "%s/heat.png", tmpdir);
+    snprintf(grid, sizeof grid, "%s/fog.vol", tmpdir);
+    write_file(scene, tiny_scene);
+    for (r = 0; r < COUNT(runs); r++) {
+        long n;
+        int status;
+        for (n = 1;; n++) {
+            alloc_countdown = n;
+            status = run_cli_stderr(err, sizeof err, runs[r][0], runs[r][1], runs[r][2], runs[r][3], runs[r][4],
+                                    runs[r][5]);
+            if (alloc_countdown > 0) break;  /* fewer than n allocations: none failed */
+            if (status != 1 || !one_printable_line(err) || !strstr(err, "no memory"))
+                fail_msg("run %zu, allocation %ld failing: exit %d, '%s'", r, n, status, printable(err, q, sizeof q));
+        }
+        alloc_countdown = 0;
+        assert_int_equal(status, 0);
+        assert_true(n > 1);
+    }
+    unlink(scene); unlink(out); unlink(exr); unlink(heat); unlink(grid);
+    assert_int_equal(files_in(tmpdir), 0);
 }
 
 static void signals_during_a_render_should_leave_the_old_image(void **state)
@@ -1977,6 +2262,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(counts_beyond_the_limits_should_be_refused),
         cmocka_unit_test(tiny_shadow_step_should_be_legal_where_nothing_is_marched),
         cmocka_unit_test(overlong_lines_and_binary_files_should_be_refused),
+        cmocka_unit_test(printable_should_escape_other_bytes_and_cut_long_text),
+        cmocka_unit_test(scene_messages_should_show_control_bytes_as_escapes),
         cmocka_unit_test(fuzz_inputs_should_parse_or_fail_cleanly),
         cmocka_unit_test(every_scene_should_match_its_reference_within_noise),
         cmocka_unit_test(regression_should_catch_a_two_percent_change_of_sigma_s),
@@ -1989,7 +2276,11 @@ int main(int argc, char **argv)
         cmocka_unit_test(diff_errors_should_match_hand_computed_values),
         cmocka_unit_test(png_and_exr_should_read_back_equal),
         cmocka_unit_test(failed_writes_should_leave_no_file),
+        cmocka_unit_test(failed_allocations_should_return_nomem_with_a_message),
         cmocka_unit_test(cli_should_exit_with_documented_codes),
+        cmocka_unit_test(cli_messages_should_show_control_bytes_as_escapes),
+        cmocka_unit_test(cli_usage_errors_should_name_the_limits),
+        cmocka_unit_test(cli_should_report_each_failed_allocation_in_one_line),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
