@@ -88,13 +88,10 @@
 #define VR_SIMD_CLONES
 #endif
 
-/* VR_UNUSED: a function that a build may not call (the tests do). */
 #if defined(__GNUC__)
 #define VR_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
-#define VR_UNUSED __attribute__((unused))
 #else
 #define VR_PRINTF(fmt, args)
-#define VR_UNUSED
 #endif
 
 /* The value of macro x as a string literal, for a limit in constant text. */
@@ -475,7 +472,7 @@ static float gradient_noise(vr_vec3 p, double frequency, uint32_t seed)
 /* fBm(p) = sum_k 2^-k noise_k(2^k p) / sum_k 2^-k over k < octaves, where
    octave k's noise has seed + k: detail at every scale, still in about
    [-1, 1]. */
-VR_UNUSED static double fbm(vr_vec3 p, int octaves, uint32_t seed)
+static double fbm(vr_vec3 p, int octaves, uint32_t seed)
 {
     double sum = 0, amplitude = 1, frequency = 1;
     int k;
@@ -484,15 +481,37 @@ VR_UNUSED static double fbm(vr_vec3 p, int octaves, uint32_t seed)
     return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
 }
 
-/* The renderer takes its fBm from fbm_lanes() (>>lanes, beyond the
-   lecture): the same values as fbm(), bit for bit
-   (lanes_should_equal_the_plain_noise), four octaves at a time. Building
-   with -DVR_PLAIN_NOISE renders with fbm() itself, the same images, slower. */
+/* What one thread of a render owns, handed down to everything that looks
+   at the scene: nothing else is written while a render runs, so threads
+   share only the scene, which they read. */
+struct noise_memos;
+typedef struct {
+    const vr_scene        *scene;
+    const struct vr_cache *cache;  /* the render's light cache (>>cache), or NULL */
+    struct noise_memos    *memo;   /* the fast noise's memo (>>lanes), or NULL */
+    vr_stats               stats;  /* what this thread did, summed by vr_render */
+} render_context;
+
+static render_context context_of(const vr_scene *s, const struct vr_cache *cache, struct noise_memos *memo)
+{
+    render_context ctx;
+    memset(&ctx, 0, sizeof ctx);
+    ctx.scene = s;
+    ctx.cache = cache;
+    ctx.memo = memo;
+    return ctx;
+}
+
+/* A render takes its fBm from fbm_lanes() (>>lanes, beyond the lecture):
+   the same values as fbm(), bit for bit (lanes_should_equal_the_plain_noise),
+   four octaves at a time. Without a memo (a context of NULL, as the tests
+   pass), or built with -DVR_PLAIN_NOISE, it is fbm() itself. */
 #ifdef VR_PLAIN_NOISE
-#define FBM(p, octaves, seed) fbm(p, octaves, seed)
+#define FBM(ctx, p, octaves, seed) ((void)(ctx), fbm(p, octaves, seed))
 #else
-static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed);
-#define FBM(p, octaves, seed) fbm_lanes(p, octaves, seed)
+static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32_t seed);
+#define FBM(ctx, p, octaves, seed) \
+    ((ctx) && (ctx)->memo ? fbm_lanes((ctx)->memo, p, octaves, seed) : fbm(p, octaves, seed))
 #endif
 
 /* A rising plume in the object's box, in coordinates u = p / h (h = half
@@ -501,18 +520,18 @@ static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed);
      sideways by up to 0.5 t, with the puff profile (1 - r^2)^2 across it,
      rising from the floor of the box (t < 0.08 fades in) and thinning to 0
      at its top (sqrt(1 - t)), times the detail max(0, 1 + amplitude fBm(scale p)). */
-static double plume_profile(const vr_density *d, const vr_object *o, vr_vec3 p)
+static double plume_profile(render_context *ctx, const vr_density *d, const vr_object *o, vr_vec3 p)
 {
     vr_vec3 half = scale(sub(o->max, o->min), 0.5);
     vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, d->scale);
     double t = 0.5 * (u.y + 1), radius = 0.15 + 0.6 * t, r2, across, detail;
-    double swirl_x = 0.5 * t * FBM(scale(q, 0.5), d->octaves, d->seed + 101);
-    double swirl_z = 0.5 * t * FBM(scale(q, 0.5), d->octaves, d->seed + 202);
+    double swirl_x = 0.5 * t * FBM(ctx, scale(q, 0.5), d->octaves, d->seed + 101);
+    double swirl_z = 0.5 * t * FBM(ctx, scale(q, 0.5), d->octaves, d->seed + 202);
     if (t <= 0 || t >= 1) return 0;
     r2 = ((u.x - swirl_x) * (u.x - swirl_x) + (u.z - swirl_z) * (u.z - swirl_z)) / (radius * radius);
     if (r2 >= 1) return 0;
     across = (1 - r2) * (1 - r2);
-    detail = 1 + d->amplitude * FBM(q, d->octaves, d->seed);
+    detail = 1 + d->amplitude * FBM(ctx, q, d->octaves, d->seed);
     return detail <= 0 ? 0 : across * fmin(1, t / 0.08) * sqrt(1 - t) * detail;
 }
 
@@ -552,11 +571,6 @@ static double grid_lookup(const vr_density *d, const vr_object *o, vr_vec3 x)
     /* SOLUTION END */
 }
 
-/* >>stats  What a render did, counted per thread (OpenMP threadprivate,
-   so counting needs no locks) and summed by vr_render into vr_stats. */
-static vr_stats work;
-#pragma omp threadprivate(work)
-
 /* d(x) of a medium held by object o, at a point x inside it.
      constant: d = 1
      puff:     d = puff(p)
@@ -564,19 +578,20 @@ static vr_stats work;
                fade on: d = max(0, 1 + amplitude (fBm(scale p) - 0.4 (1 - f))) f, f = puff(p):
                the noise lowered towards the boundary, so its edge is lumpy
      plume:    d = plume_profile(p)
-     grid:     d = scale * trilinear(voxels, x) */
+     grid:     d = scale * trilinear(voxels, x)
+   ctx (NULL outside a render) counts the lookup and holds the noise's memo. */
 #define FADE_DEPTH 0.4  /* how far fade on lowers the fBm at the boundary */
-static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
+static double density_at(render_context *ctx, const vr_medium *m, const vr_object *o, vr_vec3 x)
 {
     const vr_density *d = &m->density;
     vr_vec3 p = sub(x, o->center);
     double value;
-    work.density_lookups++;
+    if (ctx) ctx->stats.density_lookups++;
     switch (d->kind) {
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        value = FBM(scale(p, d->scale), d->octaves, d->seed);
+        value = FBM(ctx, scale(p, d->scale), d->octaves, d->seed);
         if (d->fade) {
             double f = puff_profile(o, p);
             value = (1 + d->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
@@ -585,7 +600,7 @@ static double density_at(const vr_medium *m, const vr_object *o, vr_vec3 x)
         }
         return value < 0 ? 0 : value;  /* a density cannot be negative */
     case VR_DENSITY_PLUME:
-        return plume_profile(d, o, p);
+        return plume_profile(ctx, d, o, p);
     case VR_DENSITY_GRID:
         return d->scale * grid_lookup(d, o, x);
     default:
@@ -640,14 +655,13 @@ typedef struct {
     uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
 } noise_memo;
 #define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
-static noise_memo memo[NOISE_MEMOS];
-#pragma omp threadprivate(memo)
+struct noise_memos { noise_memo memo[NOISE_MEMOS]; };  /* one a render thread, in its context */
 
 VR_SIMD_CLONES
-static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
+static void gradient_noise_lanes(struct noise_memos *memo, vr_vec3 p, const double frequency[NOISE_LANES],
                                  const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
 {
-    noise_memo *m = &memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
+    noise_memo *m = &memo->memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
     uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
     float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
     uint32_t changed = !m->filled;
@@ -686,7 +700,7 @@ static void gradient_noise_lanes(vr_vec3 p, const double frequency[NOISE_LANES],
 
 /* fbm(), its octaves NOISE_LANES at a time. Lanes past the last octave
    compute a value nobody adds. */
-static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed)
+static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32_t seed)
 {
     static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
         1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
@@ -696,11 +710,13 @@ static double fbm_lanes(vr_vec3 p, int octaves, uint32_t seed)
     int k, l;
     for (k = 0; k < octaves; k += NOISE_LANES) {
         for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
-        gradient_noise_lanes(p, frequency + k, seeds, noise);
+        gradient_noise_lanes(memo, p, frequency + k, seeds, noise);
         for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
     }
     return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
 }
+#else
+struct noise_memos { int unused; };  /* the plain noise keeps no memo */
 #endif  /* VR_PLAIN_NOISE */
 
 /* ======================================================================
@@ -806,7 +822,8 @@ static double step_length(long j, long n, double span, double dt)
    as one step of the span's whole length: its sigma_t is the same
    everywhere, so that one step sums it exactly. */
 typedef struct {
-    const vr_scene  *s;
+    render_context  *ctx;
+    const vr_scene  *s;                       /* ctx->scene */
     ray              r;
     crossing         c;                       /* the media and the span boundaries */
     int              whole_homogeneous;       /* a constant span is one step */
@@ -825,9 +842,11 @@ typedef struct {
     long             steps;                   /* steps marched so far (a whole span is none) */
 } march;
 
-static void march_begin(march *m, const vr_scene *s, ray r, double t_min, double t_max,
+static void march_begin(march *m, render_context *ctx, ray r, double t_min, double t_max,
                         double dt, double xi, int whole_homogeneous)
 {
+    const vr_scene *s = ctx->scene;
+    m->ctx = ctx;
     m->s = s;
     m->r = r;
     m->dt = dt;
@@ -887,7 +906,7 @@ static vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
     int k;
     for (k = 0; k < m->n; k++) {
         const vr_medium *med = &m->s->media[m->object[k]->medium];
-        double d_k = density_at(med, m->object[k], x);
+        double d_k = density_at(m->ctx, med, m->object[k], x);
         sigma_t = add(sigma_t, scale(add(med->sigma_a, med->sigma_s), d_k));
         if (d) d[k] = d_k;
     }
@@ -946,12 +965,12 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
    docs/theory.md, "Attenuation". Surfaces are not considered here. With
    roulette (NULL for the plain march), a march whose light becomes
    negligible may stop early with tau = infinity (tau_survives_roulette). */
-static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_max,
+static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max,
                              double dt, double xi, const roulette *rr)
 {
     march m;
     vr_vec3 tau = v3s(0);
-    march_begin(&m, s, r, t_min, t_max, dt, xi, 1);
+    march_begin(&m, ctx, r, t_min, t_max, dt, xi, 1);
     while (march_next(&m)) {
         /* SOLUTION BEGIN transmittance
            TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
@@ -965,7 +984,7 @@ static vr_vec3 optical_depth(const vr_scene *s, ray r, double t_min, double t_ma
             break;
         }
     }
-    work.shadow_steps += (uint64_t)m.steps;
+    ctx->stats.shadow_steps += (uint64_t)m.steps;
     return tau;
 }
 
@@ -993,11 +1012,11 @@ static double span_majorant(const march *m)
    the product of those probabilities:  E[T_est] = exp(-tau) exactly.
    docs/theory.md, "Ratio tracking". Constant spans take exp(-sigma_t L);
    roulette as in the march (rr->rnd also draws the free paths). */
-static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_max, const roulette *rr)
+static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t_max, const roulette *rr)
 {
     march m;
     vr_vec3 T = v3s(1);
-    march_begin(&m, s, r, t_min, t_max, 0, 0, 1);
+    march_begin(&m, ctx, r, t_min, t_max, 0, 0, 1);
     while (march_span(&m)) {
         double sigma_bar, t;
         if (m.homogeneous) {
@@ -1006,7 +1025,7 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
             for (t = m.a - log(1 - rng_uniform(rr->rnd)) / sigma_bar; t < m.end; t -= log(1 - rng_uniform(rr->rnd)) / sigma_bar) {
                 vr_vec3 sigma_t = extinction_at(&m, ray_at(r, t), NULL);
                 T = mul(T, sub(v3s(1), scale(sigma_t, 1 / sigma_bar)));
-                work.shadow_steps++;
+                ctx->stats.shadow_steps++;
                 if (!survives_roulette(&T, rr)) return v3s(0);
             }
         }
@@ -1020,18 +1039,19 @@ static vr_vec3 ratio_tracking(const vr_scene *s, ray r, double t_min, double t_m
    (march transmittance quadrature, the default) or ratio tracking.
    T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
    up to x, the weight of the shadow ray's light, for the roulette. */
-static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist,
+static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, double dist,
                                     double T_camera, rng *rnd)
 {
+    const vr_scene *s = ctx->scene;
     roulette rr;
     ray r;
     double xi;
     r.origin = x;
     r.dir = w;
-    work.shadow_rays++;
+    ctx->stats.shadow_rays++;
     if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) return v3s(0);
     rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
-    if (s->march.ratio) return ratio_tracking(s, r, 0, dist, &rr);
+    if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
        TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
        towards the light by optical_depth() with shadow_step and one offset
@@ -1039,7 +1059,7 @@ static vr_vec3 shadow_transmittance(const vr_scene *s, vr_vec3 x, vr_vec3 w, dou
        STUB: (void)xi;
        STUB: return v3s(1); */
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
-    return vexp(scale(optical_depth(s, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
+    return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
     /* SOLUTION END */
 }
 
@@ -1073,8 +1093,9 @@ struct vr_cache {
 /* What a cache node stores of the plain shadow march from x to a light
    (no jitter, no roulette): the media's optical depth tau and the light's
    visibility, 0 behind a surface, else 1. */
-static vr_vec3 node_optical_depth(const vr_scene *s, vr_vec3 x, vr_vec3 light, double *visible)
+static vr_vec3 node_optical_depth(render_context *ctx, vr_vec3 x, vr_vec3 light, double *visible)
 {
+    const vr_scene *s = ctx->scene;
     vr_vec3 to = sub(light, x);
     double dist = length(to);
     ray r;
@@ -1083,7 +1104,7 @@ static vr_vec3 node_optical_depth(const vr_scene *s, vr_vec3 x, vr_vec3 light, d
     r.origin = x;
     r.dir = scale(to, 1 / dist);
     if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) *visible = 0;
-    return optical_depth(s, r, 0, dist, s->march.shadow_step, 0.5, NULL);
+    return optical_depth(ctx, r, 0, dist, s->march.shadow_step, 0.5, NULL);
 }
 
 /* Camera steps lie inside the object, and a step reads the 8 nodes of its
@@ -1128,18 +1149,25 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
             g->res = res;
             g->node = alloc(nodes * 4 * sizeof *g->node);
             if (!g->node) goto fail;
-#pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
-            for (k = 0; k < (long)nodes; k++) {
-                vr_vec3 f = v3((double)(k % res), (double)(k / res % res), (double)(k / res / res));
-                vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / (res - 1))));
-                double visible = 0;
-                vr_vec3 tau = v3s(0);
-                if (length(sub(x, s->objects[i].center)) <= reach)
-                    tau = node_optical_depth(s, x, s->lights[l].position, &visible);
-                g->node[4 * k] = (float)tau.x;
-                g->node[4 * k + 1] = (float)tau.y;
-                g->node[4 * k + 2] = (float)tau.z;
-                g->node[4 * k + 3] = (float)visible;
+#pragma omp parallel num_threads(threads)
+            {
+                struct noise_memos memo;
+                render_context ctx;
+                memset(&memo, 0, sizeof memo);
+                ctx = context_of(s, NULL, &memo);
+#pragma omp for schedule(dynamic, 64)
+                for (k = 0; k < (long)nodes; k++) {
+                    vr_vec3 f = v3((double)(k % res), (double)(k / res % res), (double)(k / res / res));
+                    vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / (res - 1))));
+                    double visible = 0;
+                    vr_vec3 tau = v3s(0);
+                    if (length(sub(x, s->objects[i].center)) <= reach)
+                        tau = node_optical_depth(&ctx, x, s->lights[l].position, &visible);
+                    g->node[4 * k] = (float)tau.x;
+                    g->node[4 * k + 1] = (float)tau.y;
+                    g->node[4 * k + 2] = (float)tau.z;
+                    g->node[4 * k + 3] = (float)visible;
+                }
             }
         }
     }
@@ -1196,6 +1224,7 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
                              double T_camera, rng *rnd)
 {
     const vr_scene *s = m->s;
+    const struct vr_cache *cache = m->ctx->cache;
     vr_vec3 sum = v3s(0);
     int i, k, scatters = 0;
     for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
@@ -1204,7 +1233,7 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
        TODO (lecture: in-scattering): S(x) = sum over lights of
        [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
        with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from shadow_transmittance()
-       (pass it T_camera and rnd; or cached_transmittance() when s->cache is set),
+       (pass it m->ctx, T_camera and rnd; or cached_transmittance() when cache is set),
        f_p from phase_hg() or phase_isotropic() (g = 0).
        STUB: (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
        STUB: (void)phase_hg; (void)phase_isotropic; (void)cached_transmittance; */
@@ -1217,10 +1246,10 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
         w_light = scale(to_light, 1.0 / dist);
         r = max2(dist, LIGHT_MIN_DISTANCE);
         L_i = scale(light->intensity, 1.0 / (r * r));
-        if (s->cache)  /* x lies in the first active medium's box: its grid covers x */
-            L_i = mul(L_i, cached_transmittance(&s->cache->grid[(m->object[0] - s->objects) * s->cache->n_lights + i], x));
+        if (cache)  /* x lies in the first active medium's box: its grid covers x */
+            L_i = mul(L_i, cached_transmittance(&cache->grid[(m->object[0] - s->objects) * cache->n_lights + i], x));
         else
-            L_i = mul(L_i, shadow_transmittance(s, x, w_light, dist, T_camera, rnd));
+            L_i = mul(L_i, shadow_transmittance(m->ctx, x, w_light, dist, T_camera, rnd));
         if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
         for (k = 0; k < m->n; k++) {
             const vr_medium *med = &s->media[m->object[k]->medium];
@@ -1292,15 +1321,16 @@ static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
      T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
    Returns L; *out receives its emission and scattering parts, the
    transmittance T_view of the whole segment, the optical depth and steps. */
-static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t_max,
+static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
                                 rng *rnd, ray_terms *out)
 {
+    const vr_scene *s = ctx->scene;
     march m;
     double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
     double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
     roulette rr = roulette_of(rnd, 1);
-    march_begin(&m, s, r, t_min, t_max, s->march.step, xi, 0);
+    march_begin(&m, ctx, r, t_min, t_max, s->march.step, xi, 0);
     while (march_next(&m)) {
         vr_vec3 x = ray_at(r, m.z);
         vr_vec3 sigma_t = extinction_at(&m, x, d);
@@ -1324,15 +1354,16 @@ static vr_vec3 march_camera_ray(const vr_scene *s, ray r, double t_min, double t
     out->T_view = T;
     out->tau = tau;
     out->steps = (double)m.steps;
-    work.camera_steps += (uint64_t)m.steps;
+    ctx->stats.camera_steps += (uint64_t)m.steps;
     return add(L_e, L_s);
 }
 
 /* Lambertian surface lit by the point lights:
      L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow
    T_camera: the camera ray's transmittance to the surface (for the roulette). */
-static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, rng *rnd)
+static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera, rng *rnd)
 {
+    const vr_scene *s = ctx->scene;
     const vr_material *mat = &s->materials[s->objects[h->object].material];
     vr_vec3 sum = v3s(0);
     int i;
@@ -1346,7 +1377,7 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, r
         if (cos_theta <= 0) continue;  /* the light is behind the surface */
         r = max2(dist, LIGHT_MIN_DISTANCE);
         sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
-                           shadow_transmittance(s, h->point, w_light, dist, T_camera, rnd)));
+                           shadow_transmittance(ctx, h->point, w_light, dist, T_camera, rnd)));
     }
     return scale(mul(mat->albedo, sum), 1.0 / PI);
 }
@@ -1354,14 +1385,15 @@ static vr_vec3 shade_surface(const vr_scene *s, const hit *h, double T_camera, r
 /* Radiance arriving at the ray's origin from direction -r.dir, and its
    terms into *t:
      L = L_media + T_view * (L_surface or background) */
-static vr_vec3 radiance_terms(const vr_scene *s, ray r, rng *rnd, ray_terms *t)
+static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
 {
+    const vr_scene *s = ctx->scene;
     hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
     int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
-    vr_vec3 L = march_camera_ray(s, r, 0, on_surface ? h.t : INFINITY, rnd, t);
+    vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
     if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
-    if (on_surface) t->surface = mul(t->T_view, shade_surface(s, &h, max3(t->T_view), rnd));
+    if (on_surface) t->surface = mul(t->T_view, shade_surface(ctx, &h, max3(t->T_view), rnd));
     else t->background = mul(t->T_view, s->background);
     return add(L, add(t->surface, t->background));
 }
@@ -1407,7 +1439,7 @@ static ray camera_ray(const camera_frame *c, double px, double py)
 
 /* The mean of spp samples at jittered positions inside pixel (x, y): a box
    filter. aov (NULL, or VR_AOV_CHANNELS floats) receives the mean of each term. */
-static vr_vec3 render_pixel(const vr_scene *s, const camera_frame *c, int x, int y,
+static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
                             int spp, uint64_t seed, float *aov)
 {
     rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
@@ -1418,7 +1450,7 @@ static vr_vec3 render_pixel(const vr_scene *s, const camera_frame *c, int x, int
     for (i = 0; i < spp; i++) {
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
-        sum = add(sum, radiance_terms(s, camera_ray(c, x + u, y + v), &rnd, &t));
+        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
         layer[0] = add(layer[0], t.surface);
         layer[1] = add(layer[1], t.background);
         layer[2] = add(layer[2], t.emission);
@@ -1441,7 +1473,7 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
     vr_options defaults;
     vr_stats total;
     camera_frame cam;
-    vr_scene *with_cache = NULL;  /* the scene carrying its light cache, when it has one */
+    struct vr_cache *cache = NULL;  /* the light cache, when the scene asks for one */
     int spp, threads = 1, rows_done = 0;
     memset(&defaults, 0, sizeof defaults);
     memset(&total, 0, sizeof total);
@@ -1452,39 +1484,31 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
 #ifdef _OPENMP
     threads = opt->threads > 0 ? opt->threads : omp_get_max_threads();
 #endif
-    if (s->march.light_cache > 0 && s->n_lights > 0) {
-        with_cache = alloc(sizeof *with_cache);
-        if (with_cache) {
-            *with_cache = *s;
-            with_cache->cache = cache_build(s, threads);
-        }
-        if (!with_cache || !with_cache->cache) {
-            free(with_cache);
-            return file_error(VR_ERR_NOMEM, err, NULL, "no memory for the light cache (%d nodes per axis, "
-                              "for each medium object and light); try a smaller 'march light_cache'",
-                              s->march.light_cache);
-        }
-        s = with_cache;
-    }
+    if (s->march.light_cache > 0 && s->n_lights > 0 && !(cache = cache_build(s, threads)))
+        return file_error(VR_ERR_NOMEM, err, NULL, "no memory for the light cache (%d nodes per axis, "
+                          "for each medium object and light); try a smaller 'march light_cache'",
+                          s->march.light_cache);
     cam = camera_frame_of(s);
-    (void)threads;
 #pragma omp parallel num_threads(threads)
     {
+        struct noise_memos memo;
+        render_context ctx;
         int y;
-        memset(&work, 0, sizeof work);
+        memset(&memo, 0, sizeof memo);
+        ctx = context_of(s, cache, &memo);
 #pragma omp for schedule(dynamic, 1)
         for (y = 0; y < s->height; y++) {
             int x;
             if (opt->cancel && *opt->cancel) continue;
             for (x = 0; x < s->width && !(opt->cancel && *opt->cancel); x++) {
                 size_t pixel = (size_t)y * (size_t)s->width + (size_t)x;
-                vr_vec3 L = render_pixel(s, &cam, x, y, spp, opt->seed,
+                vr_vec3 L = render_pixel(&ctx, &cam, x, y, spp, opt->seed,
                                          opt->aov ? opt->aov + VR_AOV_CHANNELS * pixel : NULL);
                 float *px = rgb + 3 * pixel;
                 px[0] = (float)L.x;
                 px[1] = (float)L.y;
                 px[2] = (float)L.z;
-                work.samples += (uint64_t)spp;
+                ctx.stats.samples += (uint64_t)spp;
             }
 #pragma omp critical(vr_progress)
             {
@@ -1494,18 +1518,15 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
         }
 #pragma omp critical(vr_stats)
         {
-            total.samples += work.samples;
-            total.camera_steps += work.camera_steps;
-            total.shadow_rays += work.shadow_rays;
-            total.shadow_steps += work.shadow_steps;
-            total.density_lookups += work.density_lookups;
+            total.samples += ctx.stats.samples;
+            total.camera_steps += ctx.stats.camera_steps;
+            total.shadow_rays += ctx.stats.shadow_rays;
+            total.shadow_steps += ctx.stats.shadow_steps;
+            total.density_lookups += ctx.stats.density_lookups;
         }
     }
     if (opt->stats) *opt->stats = total;
-    if (with_cache) {
-        cache_free((struct vr_cache *)with_cache->cache, with_cache->n_objects);
-        free(with_cache);
-    }
+    cache_free(cache, s->n_objects);
     if (opt->cancel && *opt->cancel)
         return file_error(VR_ERR_CANCEL, err, NULL, "render interrupted; the image is incomplete");
     return VR_OK;
@@ -2920,16 +2941,23 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
         vr_scene_free(s);
         return cli_fail(VR_ERR_NOMEM, out, "no memory for %ldx%ldx%ld voxels", res, res, res);
     }
-#pragma omp parallel for schedule(dynamic, 1)
-    for (i = 0; i < (int)res; i++) {  /* one z slice each */
-        long x, y;
-        for (y = 0; y < res; y++)
-            for (x = 0; x < res; x++) {
-                vr_vec3 f = scale(v3(x + 0.5, y + 0.5, i + 0.5), 1.0 / (double)res);
-                vr_vec3 p = add(o->min, mul(sub(o->max, o->min), f));
-                values[((size_t)i * (size_t)res + (size_t)y) * (size_t)res + (size_t)x] =
-                    (float)density_at(&s->media[o->medium], o, p);
-            }
+#pragma omp parallel
+    {
+        struct noise_memos memo;
+        render_context ctx;
+        memset(&memo, 0, sizeof memo);
+        ctx = context_of(s, NULL, &memo);
+#pragma omp for schedule(dynamic, 1)
+        for (i = 0; i < (int)res; i++) {  /* one z slice each */
+            long x, y;
+            for (y = 0; y < res; y++)
+                for (x = 0; x < res; x++) {
+                    vr_vec3 f = scale(v3(x + 0.5, y + 0.5, i + 0.5), 1.0 / (double)res);
+                    vr_vec3 p = add(o->min, mul(sub(o->max, o->min), f));
+                    values[((size_t)i * (size_t)res + (size_t)y) * (size_t)res + (size_t)x] =
+                        (float)density_at(&ctx, &s->media[o->medium], o, p);
+                }
+        }
     }
     st = vr_grid_write(out, size, values, o->min, o->max, &err);
     if (!st)

@@ -189,7 +189,6 @@ typedef struct {
     vr_medium   media[VR_MAX_NAMED];
     vr_object   objects[VR_MAX_OBJECTS];
     vr_light    lights[VR_MAX_LIGHTS];
-    const struct vr_cache *cache;  /* NULL; only vr_render's own copy of the scene sets it */
 } vr_scene;
 
 /* >>api */

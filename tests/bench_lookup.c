@@ -13,6 +13,8 @@ int main(int argc, char **argv)
     struct timespec t0;
     double sum = 0, seconds;
     rng rnd = rng_for_pixel(1, 2);
+    struct noise_memos memo;  /* a render thread's: the fast noise, as a render computes it */
+    render_context ctx;
     int i, k;
     if (argc != 3) { fprintf(stderr, "usage: %s SCENE MEDIUM\n", argv[0]); return 2; }
     if (vr_scene_load(argv[1], &s, &err)) { vr_error_print(&err); return 1; }
@@ -22,9 +24,11 @@ int main(int argc, char **argv)
     for (i = 0; i < POINTS; i++)
         points[i] = add(o->min, mul(sub(o->max, o->min),
                                     v3(rng_uniform(&rnd), rng_uniform(&rnd), rng_uniform(&rnd))));
+    memset(&memo, 0, sizeof memo);
+    ctx = context_of(s, NULL, &memo);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (k = 0; k < PASSES; k++)
-        for (i = 0; i < POINTS; i++) sum += density_at(&s->media[o->medium], o, points[i]);
+        for (i = 0; i < POINTS; i++) sum += density_at(&ctx, &s->media[o->medium], o, points[i]);
     seconds = seconds_since(&t0);
     printf("lookup_ns %.1f (checksum %g)\n", 1e9 * seconds / ((double)POINTS * PASSES), sum);
     free(points);

@@ -6,7 +6,8 @@
 static vr_vec3 radiance(const vr_scene *s, ray r, rng *rnd)
 {
     ray_terms t;
-    return radiance_terms(s, r, rnd, &t);
+    render_context ctx = context_of(s, NULL, NULL);
+    return radiance_terms(&ctx, r, rnd, &t);
 }
 
 /* 1 when text holds printable ASCII only (0x20..0x7e), as every message must. */

@@ -52,6 +52,15 @@ static ray ray_of(double ox, double oy, double oz, double dx, double dy, double 
 
 #define CAM_LIT "image 16 12\nspp 2\ncamera eye 0 0 5 target 0 0 0\nlight point position 2 2 2 intensity 5 5 5\n"
 
+/* The render context a test's calls share (one scene at a time): its
+   statistics add up over the calls, as a render thread's do. */
+static render_context tc;
+static render_context *ctx(const vr_scene *s)
+{
+    if (tc.scene != s) tc = context_of(s, NULL, NULL);
+    return &tc;
+}
+
 static vr_vec3 exp_neg(vr_vec3 tau) { return vexp(scale(tau, -1)); }
 
 static vr_scene *small_scene(const char *path, int width, int height, int spp)
@@ -112,11 +121,11 @@ static void transmittance_should_match_beer_lambert_for_any_step(void **state)
     s->media[0].density.amplitude = 0;            /* ... of a density that is 1 */
     for (i = 0; i < COUNT(steps); i++)
         for (j = 0; j < COUNT(xis); j++) {
-            vr_vec3 T = exp_neg(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j], NULL));
+            vr_vec3 T = exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j], NULL));
             assert_rgb_near(T, expected, 1e-12);
         }
     s->media[0].density.kind = VR_DENSITY_CONSTANT;  /* the closed-form span */
-    assert_rgb_near(exp_neg(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), expected, 1e-12);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), expected, 1e-12);
     vr_scene_free(s);
 }
 
@@ -125,13 +134,13 @@ static void transmittance_of_an_empty_segment_should_be_one(void **state)
     vr_scene *s = scene_of(slab_scene);
     (void)state;
     /* a ray that misses the medium */
-    assert_rgb_near(exp_neg(optical_depth(s, ray_of(-5, 3, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 3, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
     /* a segment that ends before the medium, and one of zero length inside it */
-    assert_rgb_near(exp_neg(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, 4.9, 0.1, 0.5, NULL)), v3s(1), 0);
-    assert_rgb_near(exp_neg(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 6, 6, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 4.9, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6, 6, 0.1, 0.5, NULL)), v3s(1), 0);
     /* a medium with sigma_t = 0 */
     s->media[0].sigma_a = s->media[0].sigma_s = v3s(0);
-    assert_rgb_near(exp_neg(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
     vr_scene_free(s);
 }
 
@@ -144,10 +153,10 @@ static void overlapping_media_should_add_their_coefficients(void **state)
                            "box min 0 -1 -1 max 2 1 1 medium a\n"
                            "box min 1 -1 -1 max 3 1 1 medium b\n");
     (void)state;
-    assert_rgb_near(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5, NULL), v3s(6), 1e-12);
+    assert_rgb_near(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5, NULL), v3s(6), 1e-12);
     /* T(a, c) = T(a, b) T(b, c): split at x = 1.5 (t = 6.5) */
-    assert_rgb_near(add(optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5, NULL),
-                        optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5, NULL)),
+    assert_rgb_near(add(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5, NULL),
+                        optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5, NULL)),
                     v3s(6), 1e-12);
     vr_scene_free(s);
 }
@@ -161,7 +170,7 @@ static const char puff_scene[] =
 
 static double puff_tau(const vr_scene *s, double step, double xi)
 {
-    return optical_depth(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, step, xi, NULL).x;
+    return optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, step, xi, NULL).x;
 }
 
 static void quadrature_error_should_shrink_with_the_step(void **state)
@@ -236,7 +245,7 @@ static void ratio_mean(const vr_scene *s, ray r, double t1, int n, uint64_t seed
     for (k = 0; k < n; k++) {
         rng rnd = rng_for_pixel(seed, (uint64_t)k);
         roulette rr = roulette_of(&rnd, T_camera);
-        vr_vec3 T = ratio_tracking(s, r, 0, t1, &rr);
+        vr_vec3 T = ratio_tracking(ctx(s), r, 0, t1, &rr);
         sum = add(sum, T);
         sum2 = add(sum2, mul(T, T));
     }
@@ -268,22 +277,22 @@ static void ratio_tracking_should_be_unbiased(void **state)
     /* the quadrature's bias is small for a smooth medium (0.001 at step 1,
        about one standard error here), but at step 1.6 for this chord of 1.9
        it is about 100: a march in disguise would fail this test */
-    for (k = 0; k < K; k++) quadrature += exp(-optical_depth(s, r, 0, 4, 1.6, (k + 0.5) / K, NULL).z) / K;
+    for (k = 0; k < K; k++) quadrature += exp(-optical_depth(ctx(s), r, 0, 4, 1.6, (k + 0.5) / K, NULL).z) / K;
     assert_true(quadrature - exact.z > 4.5 * se.z);
     /* noise: against a fine midpoint march, whose tau is exact to ~1e-8 */
-    T_noise = exp_neg(optical_depth(s, through_noise, 0, 4, 1e-4, 0.5, NULL));
+    T_noise = exp_neg(optical_depth(ctx(s), through_noise, 0, 4, 1e-4, 0.5, NULL));
     ratio_mean(s, through_noise, 4, N, 22, 1, &mean, &se);
     assert_true(T_noise.x > 0.05 && T_noise.x < 0.9);
     assert_near(mean.x, T_noise.x, 4.5 * se.x);
     /* and with T_camera = 0.02 the roulette plays from T < 0.5 on: fewer
        lookups, the same mean */
-    steps_before = work.shadow_steps;
+    steps_before = tc.stats.shadow_steps;
     ratio_mean(s, through_noise, 4, N, 23, 0.02, &mean, &se);
     assert_near(mean.x, T_noise.x, 4.5 * se.x);
-    steps_low = work.shadow_steps - steps_before;
-    steps_before = work.shadow_steps;
+    steps_low = tc.stats.shadow_steps - steps_before;
+    steps_before = tc.stats.shadow_steps;
     ratio_mean(s, through_noise, 4, N, 23, 1, &mean, &se);
-    assert_true(steps_low < 0.85 * (double)(work.shadow_steps - steps_before));  /* about 0.74 */
+    assert_true(steps_low < 0.85 * (double)(tc.stats.shadow_steps - steps_before));  /* about 0.74 */
     vr_scene_free(s);
 }
 
@@ -308,7 +317,7 @@ static void emission_absorption_should_match_closed_form(void **state)
             ray_terms T;
             vr_vec3 L;
             s->march.step = steps[i];
-            L = march_camera_ray(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
+            L = march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
             assert_rgb_near(L, expected, 1e-12);
             assert_rgb_near(T.T_view, v3(exp(-1.6), 1, exp(-4)), 1e-12);
             assert_rgb_near(T.emission, expected, 1e-12);  /* no light: all of it emission */
@@ -393,7 +402,7 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
                 for (k = 0; k < K; k++) {
                     rng rnd = rng_for_pixel(3, (uint64_t)k);
                     ray_terms T;
-                    mean += march_camera_ray(s, ray_of(-4, 0.3, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).y / K;
+                    mean += march_camera_ray(ctx(s), ray_of(-4, 0.3, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).y / K;
                 }
                 assert_near(mean, expected, 2e-3 * expected);
                 vr_scene_free(s);
@@ -445,10 +454,10 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
     double d[1] = {1};
     (void)state;
     /* the floor below the blocker is dark; a point beside it is lit */
-    assert_rgb_near(shade_surface(s, &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
-    assert_true(shade_surface(s, &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
+    assert_rgb_near(shade_surface(ctx(s), &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
+    assert_true(shade_surface(ctx(s), &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     /* in-scattering at a point whose light is blocked is 0 */
-    march_begin(&m, s, ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0);
+    march_begin(&m, ctx(s), ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0);
     assert_true(march_span(&m));
     assert_int_equal(m.n, 1);
     assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
@@ -477,8 +486,8 @@ static void jitter_off_should_use_the_midpoint(void **state)
     (void)state;
     s->march.jitter = 0;
     s->march.step = 0.3;
-    march_camera_ray(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &a, &T1);
-    march_camera_ray(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &b, &T2);
+    march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &a, &T1);
+    march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &b, &T2);
     assert_true(T1.T_view.x == T2.T_view.x);  /* no random numbers involved */
     assert_near(T1.T_view.x, exp(-puff_tau(s, 0.3, 0.5)), 1e-14);
     vr_scene_free(s);
@@ -495,20 +504,20 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
                            "box min 0 -1 -1 max 2 1 1 medium m\n");
     const int N = 20000;
     double sum = 0, sum2 = 0, mean, se;
-    uint64_t steps_before = work.camera_steps;
+    uint64_t steps_before = tc.stats.camera_steps;
     int k;
     (void)state;
     for (k = 0; k < N; k++) {
         rng rnd = rng_for_pixel(11, (uint64_t)k);
         ray_terms T;
-        double L = march_camera_ray(s, ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).x;
+        double L = march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).x;
         sum += L;
         sum2 += L * L;
     }
     mean = sum / N;
     se = sqrt((sum2 / N - mean * mean) / (N - 1));
     assert_near(mean, 5 / 20.0 * (1 - exp(-40)), 5 * se + 1e-12);
-    assert_true((double)(work.camera_steps - steps_before) / N < 10);  /* of 40 */
+    assert_true((double)(tc.stats.camera_steps - steps_before) / N < 10);  /* of 40 */
     vr_scene_free(s);
 }
 
@@ -523,15 +532,15 @@ static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **st
     const int N = 100000;
     const double T_camera[2] = {1, 0.05}, max_steps[2] = {32, 20};  /* of 40; about 30 and 19 */
     ray r = ray_of(-1.5, 0, 0, 1, 0, 0);
-    double plain = exp(-optical_depth(s, r, 0, 4.5, 0.05, 0.5, NULL).x);
+    double plain = exp(-optical_depth(ctx(s), r, 0, 4.5, 0.05, 0.5, NULL).x);
     int i, k;
     (void)state;
     for (i = 0; i < 2; i++) {
-        uint64_t steps_before = work.shadow_steps;
+        uint64_t steps_before = tc.stats.shadow_steps;
         double sum = 0, sum2 = 0, mean, se;
         for (k = 0; k < N; k++) {
             rng rnd = rng_for_pixel(12, (uint64_t)k);
-            double T = shadow_transmittance(s, r.origin, r.dir, 4.5, T_camera[i], &rnd).x;
+            double T = shadow_transmittance(ctx(s), r.origin, r.dir, 4.5, T_camera[i], &rnd).x;
             sum += T;
             sum2 += T * T;
         }
@@ -539,7 +548,7 @@ static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **st
         se = sqrt((sum2 / N - mean * mean) / (N - 1));
         assert_true(se > 0);  /* the roulette did play */
         assert_near(mean, plain, 5 * se);
-        assert_true((double)(work.shadow_steps - steps_before) / N < max_steps[i]);
+        assert_true((double)(tc.stats.shadow_steps - steps_before) / N < max_steps[i]);
     }
     vr_scene_free(s);
 }
@@ -576,7 +585,7 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
                     skipped++;
                     continue;
                 }
-                T = shadow_transmittance(s, x, normalize(sub(s->lights[0].position, x)),
+                T = shadow_transmittance(ctx(s), x, normalize(sub(s->lights[0].position, x)),
                                          length(sub(s->lights[0].position, x)), 1, &rnd);
                 assert_rgb_near(cached_transmittance(g, x), T, 1e-6);  /* jitter off: xi = 0.5 too */
                 shadowed += T.x == 0;
@@ -781,12 +790,12 @@ static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **sta
                            "sphere center 1 2 3 radius 2 medium m\nbox min 0 0 0 max 2 4 8 medium m\n");
     const vr_object *sphere = &s->objects[0], *box = &s->objects[1];
     (void)state;
-    assert_near(density_at(&s->media[0], sphere, v3(1, 2, 3)), 1, 0);
-    assert_near(density_at(&s->media[0], sphere, v3(2, 2, 3)), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
-    assert_near(density_at(&s->media[0], sphere, v3(3, 2, 3)), 0, 0);
-    assert_near(density_at(&s->media[0], box, v3(1, 2, 4)), 1, 0);
-    assert_near(density_at(&s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
-    assert_near(density_at(&s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
+    assert_near(density_at(NULL, &s->media[0], sphere, v3(1, 2, 3)), 1, 0);
+    assert_near(density_at(NULL, &s->media[0], sphere, v3(2, 2, 3)), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
+    assert_near(density_at(NULL, &s->media[0], sphere, v3(3, 2, 3)), 0, 0);
+    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
+    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
+    assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
     vr_scene_free(s);
 }
 
@@ -803,8 +812,8 @@ static void noise_density_should_be_smooth_nonnegative_and_seeded(void **state)
     (void)state;
     for (i = 0; i < 20000; i++) {
         vr_vec3 x = v3(2 * rng_uniform(&rnd) - 1, 2 * rng_uniform(&rnd) - 1, 2 * rng_uniform(&rnd) - 1);
-        double da = density_at(&s->media[0], o, x), db = density_at(&s->media[1], o, x);
-        double next = density_at(&s->media[0], o, add(x, v3s(1e-6)));
+        double da = density_at(NULL, &s->media[0], o, x), db = density_at(NULL, &s->media[1], o, x);
+        double next = density_at(NULL, &s->media[0], o, add(x, v3s(1e-6)));
         double f = fbm(scale(x, 3), 5, 1);
         assert_true(da >= 0);
         assert_true(f > -1.5 && f < 1.5);
@@ -814,7 +823,7 @@ static void noise_density_should_be_smooth_nonnegative_and_seeded(void **state)
         differ += fabs(da - db);
         sum += da;
         max_jump = fmax(max_jump, fabs(next - da));
-        assert_true(da == density_at(&s->media[0], o, x));  /* deterministic */
+        assert_true(da == density_at(NULL, &s->media[0], o, x));  /* deterministic */
     }
     assert_true(differ / 20000 > 0.1);   /* the seed changes the field */
     assert_true(zeros > 100);            /* amplitude 4 clamps some regions to 0 */
@@ -852,17 +861,17 @@ static void fade_should_wear_the_noise_away_towards_the_boundary(void **state)
     int filled[3] = {0, 0, 0}, tried[3] = {0, 0, 0}, i;
     rng rnd = rng_for_pixel(9, 9);
     (void)state;
-    assert_true(density_at(&s->media[1], o, v3(0, 0, 0)) == density_at(&s->media[0], o, v3(0, 0, 0)));
+    assert_true(density_at(NULL, &s->media[1], o, v3(0, 0, 0)) == density_at(NULL, &s->media[0], o, v3(0, 0, 0)));
     for (i = 0; i < 30000; i++) {
         vr_vec3 dir = normalize(v3(rng_uniform(&rnd) - 0.5, rng_uniform(&rnd) - 0.5, rng_uniform(&rnd) - 0.5));
         double r = rng_uniform(&rnd);
         vr_vec3 x = scale(dir, r);
-        double plain = density_at(&s->media[0], o, x), faded = density_at(&s->media[1], o, x);
-        double f = density_at(&s->media[2], o, x);
+        double plain = density_at(NULL, &s->media[0], o, x), faded = density_at(NULL, &s->media[1], o, x);
+        double f = density_at(NULL, &s->media[2], o, x);
         int shell = r < 0.3 ? 0 : r < 0.6 ? 1 : r < 0.9 ? 2 : -1;
         assert_true(faded >= 0 && faded <= plain * f + 1e-12);  /* never more than the plain noise times the puff */
-        assert_true(density_at(&s->media[1], o, dir) < 1e-12);  /* 0 on the boundary */
-        assert_true(density_at(&s->media[3], o, x) == f);        /* amplitude 0: the puff */
+        assert_true(density_at(NULL, &s->media[1], o, dir) < 1e-12);  /* 0 on the boundary */
+        assert_true(density_at(NULL, &s->media[3], o, x) == f);        /* amplitude 0: the puff */
         if (shell < 0) continue;
         tried[shell]++;
         filled[shell] += faded > 0;
@@ -908,8 +917,10 @@ static void noise_should_be_isotropic(void **state)
 static void lanes_should_equal_the_plain_noise(void **state)
 {
     rng rnd = rng_for_pixel(5, 6);
+    struct noise_memos memo;
     long i;
     (void)state;
+    memset(&memo, 0, sizeof memo);
     for (i = 0; i < 1000000; i++) {
         double range = i % 2 ? 8 : 80000, plain, lanes;
         vr_vec3 p = v3((rng_uniform(&rnd) - 0.5) * range, (rng_uniform(&rnd) - 0.5) * range,
@@ -917,7 +928,7 @@ static void lanes_should_equal_the_plain_noise(void **state)
         int octaves = 1 + (int)(rng_uniform(&rnd) * VR_MAX_OCTAVES);
         uint32_t seed = (uint32_t)rng_next(&rnd);
         plain = fbm(p, octaves, seed);
-        lanes = fbm_lanes(p, octaves, seed);
+        lanes = fbm_lanes(&memo, p, octaves, seed);
         if (memcmp(&plain, &lanes, sizeof plain) != 0)
             fail_msg("point %ld (%g %g %g), %d octaves, seed %u: fbm %.17g, fbm_lanes %.17g", i, p.x, p.y, p.z,
                      octaves, seed, plain, lanes);
@@ -934,19 +945,21 @@ static void noise_memo_should_not_change_the_noise(void **state)
        while the line stays in the same cells (the cells are the key). */
     static const double frequency[NOISE_LANES] = {1, 2, 4, 8};
     const uint32_t first[3] = {3, 3 + NOISE_LANES * NOISE_MEMOS, 4};
+    struct noise_memos memos;
     int i, j, l, reused = 0;
     (void)state;
+    memset(&memos, 0, sizeof memos);
     for (i = 0; i < 3000; i++) {
         vr_vec3 x = v3(0.013 * i - 7, 0.011 * i + 0.5, -0.017 * i);  /* crosses cells on every axis */
         for (j = 0; j < 3; j++) {
             uint32_t seed[NOISE_LANES];
-            noise_memo *m = &memo[first[j] / NOISE_LANES % NOISE_MEMOS], before = *m;
+            noise_memo *m = &memos.memo[first[j] / NOISE_LANES % NOISE_MEMOS], before = *m;
             float warm[NOISE_LANES], cold[NOISE_LANES];
             for (l = 0; l < NOISE_LANES; l++) seed[l] = first[j] + (uint32_t)l;
-            gradient_noise_lanes(x, frequency, seed, warm);
+            gradient_noise_lanes(&memos, x, frequency, seed, warm);
             reused += memcmp(&before, m, sizeof before) == 0;
             m->filled = 0;
-            gradient_noise_lanes(x, frequency, seed, cold);
+            gradient_noise_lanes(&memos, x, frequency, seed, cold);
             assert_memory_equal(warm, cold, sizeof warm);
         }
     }
@@ -1806,13 +1819,13 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     s = scene_of(scene);
     m = &s->media[0];
     o = &s->objects[0];
-    assert_near(density_at(m, o, v3(0.5, 0.5, 0.5)), 2 * 0, 1e-12);      /* centres: the values */
-    assert_near(density_at(m, o, v3(1.5, 0.5, 0.5)), 2 * 1, 1e-12);
-    assert_near(density_at(m, o, v3(1.5, 1.5, 1.5)), 2 * 7, 1e-12);
-    assert_near(density_at(m, o, v3(1, 1, 1)), 2 * 3.5, 1e-12);          /* midpoint: the mean */
-    assert_near(density_at(m, o, v3(1, 0.5, 1.5)), 2 * 4.5, 1e-12);
-    assert_near(density_at(m, o, v3(0.1, 0.2, 0.0)), 2 * 0, 1e-12);      /* edges: clamped */
-    assert_near(density_at(m, o, v3(2, 1, 0.3)), 2 * (1 + 2 * 0.5), 1e-12);
+    assert_near(density_at(NULL, m, o, v3(0.5, 0.5, 0.5)), 2 * 0, 1e-12);      /* centres: the values */
+    assert_near(density_at(NULL, m, o, v3(1.5, 0.5, 0.5)), 2 * 1, 1e-12);
+    assert_near(density_at(NULL, m, o, v3(1.5, 1.5, 1.5)), 2 * 7, 1e-12);
+    assert_near(density_at(NULL, m, o, v3(1, 1, 1)), 2 * 3.5, 1e-12);          /* midpoint: the mean */
+    assert_near(density_at(NULL, m, o, v3(1, 0.5, 1.5)), 2 * 4.5, 1e-12);
+    assert_near(density_at(NULL, m, o, v3(0.1, 0.2, 0.0)), 2 * 0, 1e-12);      /* edges: clamped */
+    assert_near(density_at(NULL, m, o, v3(2, 1, 0.3)), 2 * (1 + 2 * 0.5), 1e-12);
     vr_scene_free(s);
     unlink(path);
 }
@@ -1846,7 +1859,7 @@ static void grid_files_should_round_trip_bit_for_bit(void **state)
             for (x = 0; x < 6; x++) {
                 vr_vec3 p = add(s->objects[0].min, mul(sub(s->objects[0].max, s->objects[0].min),
                                                        scale(v3(x + 0.5, y + 0.5, z + 0.5), 1.0 / 6)));
-                assert_true(back[(z * 6 + y) * 6 + x] == (float)density_at(&s->media[0], &s->objects[0], p));
+                assert_true(back[(z * 6 + y) * 6 + x] == (float)density_at(NULL, &s->media[0], &s->objects[0], p));
             }
     assert_int_equal(run_cli("bake", scene, "fog", "6", out, NULL), 2);  /* no such medium */
     free(back);
