@@ -1034,6 +1034,16 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
     return T;
 }
 
+/* 1 when an opaque surface lies between x and a light at distance dist
+   along unit direction w. */
+static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist)
+{
+    ray r;
+    r.origin = x;
+    r.dir = w;
+    return nearest_surface(s, r, hit_epsilon(x), dist, NULL);
+}
+
 /* T_shadow from x to a light at distance dist along unit direction w:
    0 behind an opaque surface, else exp(-tau) marched with shadow_step
    (march transmittance quadrature, the default) or ratio tracking.
@@ -1049,7 +1059,7 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, d
     r.origin = x;
     r.dir = w;
     ctx->stats.shadow_rays++;
-    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) return v3s(0);
+    if (light_blocked(s, x, w, dist)) return v3s(0);
     rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
     if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
@@ -1067,22 +1077,36 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, d
    >>cache  The light cache (march light_cache RES; docs/performance.md).
    Marching a shadow ray at every camera step costs O(N M) per camera ray.
    The cache marches them once: for each medium object and each light, the
-   shadow transmittance from the nodes of a RES^3 grid over the object's
-   bounding box (with xi = 0.5, so the grid is smooth), and in-scattering
-   then reads T_shadow by trilinear interpolation: O(N) per camera ray. A
-   node keeps two fields, interpolated apart: the visibility V of the light
-   (0 behind a surface, else 1) and the optical depth tau of the media on
-   the way (surfaces ignored); T_shadow = V exp(-tau). tau is smoother than
-   exp(-tau), so it interpolates better; V alone carries the hard shadow
-   edges of surfaces, which the grid blurs over about one cell. The cache
-   trades that small, measured error for speed.
+   optical depth tau of the media from the nodes of a RES^3 grid over the
+   object's bounding box to the light (with xi = 0.5, so the grid is
+   smooth), and in-scattering then reads tau by trilinear interpolation:
+   O(N) per camera ray. Surfaces are not in the grid: the light's
+   visibility is tested exactly at every lookup (a nearest-hit test, no
+   march), so an opaque object's shadow keeps its edge, which a grid of
+   nodes would blur and grow by a cell. tau is smoother than exp(-tau), so
+   it interpolates better; where it has a kink, at the medium's boundary,
+   the nodes outside hold tau continued from inside (node_tau). A cell
+   that still cannot hold tau, where the light grazes a dense medium's
+   boundary or a fine density varies across it, is marked, and a lookup
+   there marches its shadow ray as without the cache (error control).
    ====================================================================== */
+
+#define CACHE_FLOATS 3  /* a node's floats: tau R, G, B */
+
+/* A cell is marched where the transmittance exp(-tau) it interpolates at
+   its centre misses the marched one by more than this, a fraction of the
+   light unshadowed; or where the medium's boundary crosses it with a kink
+   in tau that could cost as much (kinked). 0.003 keeps the image of a
+   dense lit ball within 1% of marched shadows, and the cache of the smoke
+   benchmark 4.6 times faster than marching (docs/performance.md). */
+#define CACHE_TOLERANCE 0.003
 
 typedef struct {
     vr_vec3 lo, hi;  /* the box the nodes span, scene units */
     vr_vec3 cells;   /* cells per scene unit along each axis, (res - 1) / (hi - lo) */
     int     res;     /* nodes per axis, corners included; 0 = no grid */
-    float  *node;    /* res^3 nodes of 4 floats (tau R, G, B, then V), x fastest */
+    float  *node;    /* res^3 nodes of CACHE_FLOATS floats, x fastest */
+    unsigned char *marched;  /* (res - 1)^3 cells, x fastest: 1 = march its shadow rays */
 } cache_grid;
 
 struct vr_cache {
@@ -1090,21 +1114,52 @@ struct vr_cache {
     cache_grid *grid;      /* [object * n_lights + light] */
 };
 
-/* What a cache node stores of the plain shadow march from x to a light
-   (no jitter, no roulette): the media's optical depth tau and the light's
-   visibility, 0 behind a surface, else 1. */
-static vr_vec3 node_optical_depth(render_context *ctx, vr_vec3 x, vr_vec3 light, double *visible)
+/* 1 when x lies in object o's shape (on its boundary included). */
+static int inside_object(const vr_object *o, vr_vec3 x)
 {
-    const vr_scene *s = ctx->scene;
+    if (o->shape == VR_SPHERE) return dot(sub(x, o->center), sub(x, o->center)) <= o->radius * o->radius;
+    return x.x >= o->min.x && x.x <= o->max.x && x.y >= o->min.y && x.y <= o->max.y &&
+           x.z >= o->min.z && x.z <= o->max.z;
+}
+
+/* The optical depth of the media from x to the light, marched plainly
+   (xi = 0.5, no roulette), surfaces ignored. */
+static vr_vec3 tau_to_light(render_context *ctx, vr_vec3 x, vr_vec3 light)
+{
     vr_vec3 to = sub(light, x);
     double dist = length(to);
     ray r;
-    *visible = 1;
     if (dist == 0) return v3s(0);
     r.origin = x;
     r.dir = scale(to, 1 / dist);
-    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) *visible = 0;
-    return optical_depth(ctx, r, 0, dist, s->march.shadow_step, 0.5, NULL);
+    return optical_depth(ctx, r, 0, dist, ctx->scene->march.shadow_step, 0.5, NULL);
+}
+
+/* What the node at x of object o's grid stores: tau_to_light(x) where x
+   is in the object. Outside it, inside its box, tau has a kink at the
+   boundary (0 beyond the lit side, while it grows with sigma_t inside), and
+   trilinear interpolation across the boundary cell would overestimate tau
+   there by up to sigma_t h / 4 (h the cell): a dense medium's lit rim
+   would come out dark. So a node outside holds tau continued from inside:
+   with b the object's point nearest x on the line through x towards the
+   light, at t_b along it (t_b < 0: b lies away from the light),
+     tau(x) = tau(b) + sigma_t(b) t_b,
+   the first-order continuation across the boundary, which may be
+   negative; cached_transmittance clamps what it interpolates to tau >= 0.
+   A node whose line misses the object holds its plain tau. */
+static vr_vec3 node_tau(render_context *ctx, const vr_object *o, vr_vec3 x, vr_vec3 light)
+{
+    const vr_medium *m = &ctx->scene->media[o->medium];
+    vr_vec3 to = sub(light, x), b;
+    double dist = length(to), t0, t1, t_b;
+    ray line;
+    if (inside_object(o, x) || dist == 0) return tau_to_light(ctx, x, light);
+    line.origin = x;
+    line.dir = scale(to, 1 / dist);
+    if (!ray_object(o, line, &t0, &t1)) return tau_to_light(ctx, x, light);
+    t_b = t1 < 0 ? t1 : t0;  /* the object lies behind x (lit side) or ahead of it */
+    b = ray_at(line, t_b);
+    return add(tau_to_light(ctx, b, light), scale(add(m->sigma_a, m->sigma_s), density_at(ctx, m, o, b) * t_b));
 }
 
 /* Camera steps lie inside the object, and a step reads the 8 nodes of its
@@ -1121,9 +1176,121 @@ static void cache_free(struct vr_cache *cache, int n_objects)
 {
     int i;
     if (!cache) return;
-    for (i = 0; cache->grid && i < n_objects * cache->n_lights; i++) free(cache->grid[i].node);
+    for (i = 0; cache->grid && i < n_objects * cache->n_lights; i++) {
+        free(cache->grid[i].node);
+        free(cache->grid[i].marched);
+    }
     free(cache->grid);
     free(cache);
+}
+
+/* The cell of x (clamped to the box), its index into g->marched, and tau
+   there interpolated trilinearly from its 8 nodes, clamped to tau >= 0
+   (the nodes outside the medium may hold negative values, node_tau): for
+   each of a node's floats, 4 lerps along x, 2 along y and 1 along z. */
+static size_t interpolated_tau(const cache_grid *g, vr_vec3 x, float tau[CACHE_FLOATS])
+{
+    const float *corner[8];
+    float u[3];
+    size_t base = 0, cell_index = 0, step[3], cell_step = 1;
+    int a, i, k;
+    step[0] = CACHE_FLOATS;
+    step[1] = CACHE_FLOATS * (size_t)g->res;
+    step[2] = step[1] * (size_t)g->res;
+    for (a = 0; a < 3; a++) {
+        double f = (axis(x, a) - axis(g->lo, a)) * axis(g->cells, a);
+        int cell;
+        f = f < 0 ? 0 : f > g->res - 1 ? g->res - 1 : f;
+        cell = f >= g->res - 1 ? g->res - 2 : (int)f;
+        u[a] = (float)(f - cell);
+        base += (size_t)cell * step[a];
+        cell_index += (size_t)cell * cell_step;
+        cell_step *= (size_t)(g->res - 1);
+    }
+    for (k = 0; k < 8; k++)  /* corner k is +1 along axis a where bit a of k is set */
+        corner[k] = g->node + base + (k & 1 ? step[0] : 0) + (k & 2 ? step[1] : 0) + (k & 4 ? step[2] : 0);
+    for (i = 0; i < CACHE_FLOATS; i++) {  /* along x, then y, then z */
+        float y0z0 = lerpf(corner[0][i], corner[1][i], u[0]), y1z0 = lerpf(corner[2][i], corner[3][i], u[0]);
+        float y0z1 = lerpf(corner[4][i], corner[5][i], u[0]), y1z1 = lerpf(corner[6][i], corner[7][i], u[0]);
+        float t = lerpf(lerpf(y0z0, y1z0, u[1]), lerpf(y0z1, y1z1, u[1]), u[2]);
+        tau[i] = t > 0 ? t : 0;
+    }
+    return cell_index;
+}
+
+/* 1 when the medium's boundary crosses the cell around centre (half_cell
+   its half extents: some corners are inside object o, some outside) where
+   tau's kink there could cost more than CACHE_TOLERANCE of the light: T
+   (the transmittance at the centre) times sigma_t at an inside corner times
+   the cell's diagonal. (A density that fades to 0 at the boundary, as the
+   puff does, has no kink.) */
+static int kinked(render_context *ctx, const vr_object *o, vr_vec3 centre, vr_vec3 half_cell, double T)
+{
+    const vr_medium *m = &ctx->scene->media[o->medium];
+    double sigma_t = 0, diagonal = 2 * length(half_cell);
+    int k, inside = 0;
+    for (k = 0; k < 8; k++) {
+        vr_vec3 corner = add(centre, v3(k & 1 ? half_cell.x : -half_cell.x, k & 2 ? half_cell.y : -half_cell.y,
+                                        k & 4 ? half_cell.z : -half_cell.z));
+        if (!inside_object(o, corner)) continue;
+        inside++;
+        sigma_t = max2(sigma_t, max3(add(m->sigma_a, m->sigma_s)) * density_at(ctx, m, o, corner));
+    }
+    return inside > 0 && inside < 8 && T * sigma_t * diagonal > CACHE_TOLERANCE;
+}
+
+/* 1 when the transmittance that the cell interpolates at its centre is
+   within CACHE_TOLERANCE of exp(-tau) marched there (clamped as a lookup
+   clamps). */
+static int cell_holds_tau(const cache_grid *g, vr_vec3 centre, vr_vec3 marched)
+{
+    float tau[CACHE_FLOATS];
+    int i;
+    interpolated_tau(g, centre, tau);
+    for (i = 0; i < CACHE_FLOATS; i++) {
+        double exact = max2(axis(marched, i), 0);
+        if (fabs(exp(-tau[i]) - exp(-exact)) > CACHE_TOLERANCE) return 0;
+    }
+    return 1;
+}
+
+/* The media's transmittance exp(-tau) at x from the grid into *T; 0 (and
+   *T untouched) where x's cell is marked to be marched instead. */
+static int cached_transmittance(const cache_grid *g, vr_vec3 x, vr_vec3 *T)
+{
+    float tau[CACHE_FLOATS];
+    size_t cell = interpolated_tau(g, x, tau);
+    if (g->marched && g->marched[cell]) return 0;
+    *T = vexp(v3(-tau[0], -tau[1], -tau[2]));
+    return 1;
+}
+
+/* The media's transmittance from x (in object o, whose grid g is) to the
+   light at distance dist along w. Where x's cell holds tau, that is the
+   lookup; in a marked cell the shadow ray is marched from x, as without the
+   cache, but only until a step ends in a cell of o that holds tau: the
+   grid's tau there is the rest of the way. */
+static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, const vr_object *o, vr_vec3 x,
+                                   vr_vec3 w, double dist, rng *rnd)
+{
+    march m;
+    ray r;
+    vr_vec3 T, tau = v3s(0);
+    if (cached_transmittance(g, x, &T)) return T;
+    ctx->stats.shadow_rays++;
+    r.origin = x;
+    r.dir = w;
+    march_begin(&m, ctx, r, 0, dist, ctx->scene->march.shadow_step, ctx->scene->march.jitter ? rng_uniform(rnd) : 0.5, 1);
+    while (march_next(&m)) {
+        vr_vec3 end = ray_at(r, m.z + (1 - m.xi) * m.dz);  /* where the step ends */
+        tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
+        if (inside_object(o, end) && cached_transmittance(g, end, &T)) {
+            ctx->stats.shadow_steps += (uint64_t)m.steps;
+            return mul(vexp(scale(tau, -1)), T);
+        }
+    }
+    ctx->stats.shadow_steps += (uint64_t)m.steps;
+    return vexp(scale(tau, -1));
 }
 
 /* Builds the grids of every medium object and light; NULL when out of memory. */
@@ -1131,7 +1298,7 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
 {
     struct vr_cache *cache = alloc_zeroed(1, sizeof *cache);
     int i, l, res = s->march.light_cache;
-    size_t nodes = (size_t)res * (size_t)res * (size_t)res;
+    size_t nodes = (size_t)res * (size_t)res * (size_t)res, cells = (size_t)(res - 1) * (res - 1) * (res - 1);
     (void)threads;  /* read only by OpenMP */
     if (!cache) return NULL;
     cache->n_lights = s->n_lights;
@@ -1142,13 +1309,16 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
         for (l = 0; l < s->n_lights; l++) {
             cache_grid *g = &cache->grid[i * s->n_lights + l];
             double reach = node_reach(&s->objects[i], res);
+            vr_vec3 half_cell = scale(sub(s->objects[i].max, s->objects[i].min), 0.5 / (res - 1));
+            double half_diagonal = length(half_cell);
             long k;
             g->lo = s->objects[i].min;
             g->hi = s->objects[i].max;
             g->cells = v3((res - 1) / (g->hi.x - g->lo.x), (res - 1) / (g->hi.y - g->lo.y), (res - 1) / (g->hi.z - g->lo.z));
             g->res = res;
-            g->node = alloc(nodes * 4 * sizeof *g->node);
-            if (!g->node) goto fail;
+            g->node = alloc(nodes * CACHE_FLOATS * sizeof *g->node);
+            g->marched = alloc(cells);
+            if (!g->node || !g->marched) goto fail;
 #pragma omp parallel num_threads(threads)
             {
                 struct noise_memos memo;
@@ -1159,14 +1329,22 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
                 for (k = 0; k < (long)nodes; k++) {
                     vr_vec3 f = v3((double)(k % res), (double)(k / res % res), (double)(k / res / res));
                     vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / (res - 1))));
-                    double visible = 0;
                     vr_vec3 tau = v3s(0);
                     if (length(sub(x, s->objects[i].center)) <= reach)
-                        tau = node_optical_depth(&ctx, x, s->lights[l].position, &visible);
-                    g->node[4 * k] = (float)tau.x;
-                    g->node[4 * k + 1] = (float)tau.y;
-                    g->node[4 * k + 2] = (float)tau.z;
-                    g->node[4 * k + 3] = (float)visible;
+                        tau = node_tau(&ctx, &s->objects[i], x, s->lights[l].position);
+                    g->node[CACHE_FLOATS * k] = (float)tau.x;
+                    g->node[CACHE_FLOATS * k + 1] = (float)tau.y;
+                    g->node[CACHE_FLOATS * k + 2] = (float)tau.z;
+                }
+#pragma omp for schedule(dynamic, 64)
+                for (k = 0; k < (long)cells; k++) {  /* the nodes are all written: check each cell */
+                    long n = res - 1;
+                    vr_vec3 f = v3(k % n + 0.5, k / n % n + 0.5, k / n / n + 0.5);
+                    vr_vec3 centre = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / n)));
+                    vr_vec3 tau = node_tau(&ctx, &s->objects[i], centre, s->lights[l].position);
+                    g->marched[k] = length(sub(centre, s->objects[i].center)) <= reach - half_diagonal &&
+                                    (kinked(&ctx, &s->objects[i], centre, half_cell, exp(-max2(min3(tau), 0))) ||
+                                     !cell_holds_tau(g, centre, tau));
                 }
             }
         }
@@ -1175,37 +1353,6 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
 fail:
     cache_free(cache, s->n_objects);
     return NULL;
-}
-
-/* T_shadow at x = V exp(-tau), both interpolated trilinearly from the grid
-   (x is clamped to the box): for each of a node's 4 floats, 4 lerps along
-   x, 2 along y and 1 along z. */
-static vr_vec3 cached_transmittance(const cache_grid *g, vr_vec3 x)
-{
-    const float *corner[8];
-    float u[3], c[4];
-    size_t base, step[3];
-    int a, i, k;
-    step[0] = 4;
-    step[1] = 4 * (size_t)g->res;
-    step[2] = step[1] * (size_t)g->res;
-    base = 0;
-    for (a = 0; a < 3; a++) {
-        double f = (axis(x, a) - axis(g->lo, a)) * axis(g->cells, a);
-        int cell;
-        f = f < 0 ? 0 : f > g->res - 1 ? g->res - 1 : f;
-        cell = f >= g->res - 1 ? g->res - 2 : (int)f;
-        u[a] = (float)(f - cell);
-        base += (size_t)cell * step[a];
-    }
-    for (k = 0; k < 8; k++)  /* corner k is +1 along axis a where bit a of k is set */
-        corner[k] = g->node + base + (k & 1 ? step[0] : 0) + (k & 2 ? step[1] : 0) + (k & 4 ? step[2] : 0);
-    for (i = 0; i < 4; i++) {  /* each of the 4 floats: along x, then y, then z */
-        float y0z0 = lerpf(corner[0][i], corner[1][i], u[0]), y1z0 = lerpf(corner[2][i], corner[3][i], u[0]);
-        float y0z1 = lerpf(corner[4][i], corner[5][i], u[0]), y1z1 = lerpf(corner[6][i], corner[7][i], u[0]);
-        c[i] = lerpf(lerpf(y0z0, y1z0, u[1]), lerpf(y0z1, y1z1, u[1]), u[2]);
-    }
-    return scale(vexp(v3(-c[0], -c[1], -c[2])), c[3]);
 }
 
 /* ======================================================================
@@ -1246,8 +1393,12 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
         w_light = scale(to_light, 1.0 / dist);
         r = max2(dist, LIGHT_MIN_DISTANCE);
         L_i = scale(light->intensity, 1.0 / (r * r));
-        if (cache)  /* x lies in the first active medium's box: its grid covers x */
-            L_i = mul(L_i, cached_transmittance(&cache->grid[(m->object[0] - s->objects) * cache->n_lights + i], x));
+        /* with the cache: the media from the grid of the first medium's
+           object, which covers x, and surfaces exactly */
+        if (cache)
+            L_i = light_blocked(s, x, w_light, dist) ? v3s(0) :
+                  mul(L_i, cache_transmittance(m->ctx, &cache->grid[(m->object[0] - s->objects) * cache->n_lights + i],
+                                               m->object[0], x, w_light, dist, rnd));
         else
             L_i = mul(L_i, shadow_transmittance(m->ctx, x, w_light, dist, T_camera, rnd));
         if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */

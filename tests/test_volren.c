@@ -569,6 +569,10 @@ static const char cache_scene[] = PUFF_SCENE "material ball diffuse 0.5 0.5 0.5\
 
 static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **state)
 {
+    /* inside the medium, a node holds exp(-tau) of the plain march to the
+       light (jitter off: xi = 0.5 too), the media only: in the ball's
+       shadow it is the same as beside it, for the lookup tests the light's
+       visibility itself */
     vr_scene *s = scene_of(cache_scene);
     struct vr_cache *cache = cache_build(s, 2);
     const cache_grid *g = &cache->grid[0];
@@ -579,16 +583,20 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
         for (j = 0; j < res; j += 5)
             for (i = 0; i < res; i += 3) {
                 vr_vec3 x = add(g->lo, mul(sub(g->hi, g->lo), v3(i / 31.0, j / 31.0, k / 31.0)));
-                rng rnd = rng_for_pixel(0, 0);
-                vr_vec3 T;
-                if (length(x) > 1 + sqrt(12) / 31) {  /* no step reads it (node_reach) */
-                    skipped++;
+                vr_vec3 w = normalize(sub(s->lights[0].position, x)), T;
+                float tau[CACHE_FLOATS];
+                double dist = length(sub(s->lights[0].position, x));
+                ray r;
+                if (length(x) > 1) {  /* outside the medium: continued values, or none (node_reach) */
+                    skipped += length(x) > 1 + sqrt(12) / 31;
                     continue;
                 }
-                T = shadow_transmittance(ctx(s), x, normalize(sub(s->lights[0].position, x)),
-                                         length(sub(s->lights[0].position, x)), 1, &rnd);
-                assert_rgb_near(cached_transmittance(g, x), T, 1e-6);  /* jitter off: xi = 0.5 too */
-                shadowed += T.x == 0;
+                r.origin = x;
+                r.dir = w;
+                interpolated_tau(g, x, tau);  /* at a node: the node's own value */
+                T = vexp(v3(-tau[0], -tau[1], -tau[2]));
+                assert_rgb_near(T, exp_neg(optical_depth(ctx(s), r, 0, dist, 0.02, 0.5, NULL)), 1e-6);
+                shadowed += light_blocked(s, x, w, dist);
             }
     assert_true(shadowed > 0);  /* the ball's shadow is in the grid */
     assert_true(skipped > 0);   /* and some of the box's corners were skipped */
@@ -598,12 +606,14 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
 
 static void cached_transmittance_should_interpolate_trilinearly(void **state)
 {
-    /* a grid holding tau = 0.1 + 0.2 x + 0.3 y + 0.15 z and the visibility
-       V = x / 3 returns V exp(-tau) everywhere inside, and the nearest face's
+    /* a grid holding tau = -0.4 + 0.2 x + 0.3 y + 0.15 z returns exp(-tau)
+       everywhere inside where tau >= 0, 1 where it is below (the nodes
+       outside a medium may hold negative values), and the nearest face's
        values outside; its cells are 1, 2 and 0.5 units long along x, y, z */
     cache_grid g;
-    float node[4 * 4 * 4 * 4];
-    int n;
+    float node[CACHE_FLOATS * 4 * 4 * 4];
+    vr_vec3 T;
+    int n, clamped = 0;
     rng rnd = rng_for_pixel(4, 4);
     (void)state;
     g.lo = v3(0, 0, 2);
@@ -611,17 +621,24 @@ static void cached_transmittance_should_interpolate_trilinearly(void **state)
     g.cells = v3(1, 0.5, 2);
     g.res = 4;
     g.node = node;
+    g.marched = NULL;  /* no cell is marched */
     for (n = 0; n < 64; n++) {
         vr_vec3 x = add(g.lo, v3(n % 4, 2 * (n / 4 % 4), 0.5 * (n / 16)));
-        node[4 * n] = node[4 * n + 1] = node[4 * n + 2] = (float)(0.1 + 0.2 * x.x + 0.3 * x.y + 0.15 * x.z);
-        node[4 * n + 3] = (float)(x.x / 3);
+        node[CACHE_FLOATS * n] = node[CACHE_FLOATS * n + 1] = node[CACHE_FLOATS * n + 2] =
+            (float)(-0.4 + 0.2 * x.x + 0.3 * x.y + 0.15 * (x.z - 2));
     }
     for (n = 0; n < 1000; n++) {
         vr_vec3 x = add(g.lo, v3(3 * rng_uniform(&rnd), 6 * rng_uniform(&rnd), 1.5 * rng_uniform(&rnd)));
-        assert_near(cached_transmittance(&g, x).y, x.x / 3 * exp(-(0.1 + 0.2 * x.x + 0.3 * x.y + 0.15 * x.z)), 1e-6);
+        double tau = -0.4 + 0.2 * x.x + 0.3 * x.y + 0.15 * (x.z - 2);
+        assert_true(cached_transmittance(&g, x, &T));
+        assert_near(T.y, exp(-fmax(tau, 0)), 1e-6);
+        clamped += tau < 0;
     }
-    assert_near(cached_transmittance(&g, v3(9, 1, 3)).x, exp(-(0.1 + 0.2 * 3 + 0.3 * 1 + 0.15 * 3)), 1e-6);
-    assert_near(cached_transmittance(&g, v3(1, -4, 9)).x, exp(-(0.1 + 0.2 * 1 + 0.15 * 3.5)) / 3, 1e-6);
+    assert_true(clamped > 10);
+    assert_true(cached_transmittance(&g, v3(9, 1, 3), &T));
+    assert_near(T.x, exp(-(-0.4 + 0.2 * 3 + 0.3 * 1 + 0.15 * 1)), 1e-6);
+    assert_true(cached_transmittance(&g, v3(1, -4, 9), &T));
+    assert_near(T.x, exp(-(-0.4 + 0.2 * 1 + 0.15 * 1.5)), 1e-6);
 }
 
 static void light_cache_image_should_match_brute_force_within_one_percent(void **state)
@@ -639,7 +656,10 @@ static void light_cache_image_should_match_brute_force_within_one_percent(void *
     memset(&opt, 0, sizeof opt);
     opt.stats = &stats;
     assert_int_equal(vr_render(s, &opt, cached, &err), VR_OK);
-    assert_true(stats.shadow_rays == 0);  /* O(N): every T_shadow came from the grid */
+    /* O(N): T_shadow comes from the grid but in the cells that are marked
+       (a few march steps each), where brute force marches about 50 a camera step */
+    if (!(stats.shadow_steps < 2 * stats.camera_steps))
+        fail_msg("%.2f shadow steps a camera step", (double)stats.shadow_steps / (double)stats.camera_steps);
     s->march.light_cache = 0;
     brute = render_with(s, 0, 0);
     for (i = 0; i < n; i++) mean += brute[i] / n;
@@ -648,6 +668,85 @@ static void light_cache_image_should_match_brute_force_within_one_percent(void *
         fail_msg("mean %g, relative RMSE of the cache %g", mean, error);
     free(cached); free(brute);
     vr_scene_free(s);
+}
+
+/* The light cache's own error in an image: each pixel's centre ray (jitter
+   off) is marched once, and at every step the in-scattering that a render
+   with the cache computes (in_scattering) is set against the same light
+   with T_shadow exact: the light's visibility times exp(-tau), tau marched
+   from the step with no roulette. No random number is drawn, so the two
+   images differ by the cache's error alone. Returns their relative RMSE
+   (the scene's one medium is isotropic, so S = sigma_s I T_shadow / (4 pi r^2)). */
+static double cache_error_in_image(const char *text)
+{
+    vr_scene *s = scene_of(text);
+    struct vr_cache *cache = cache_build(s, 2);
+    render_context cached = context_of(s, cache, NULL), exact = context_of(s, NULL, NULL);
+    camera_frame cam = camera_frame_of(s);
+    const vr_medium *fog = &s->media[0];
+    double se = 0, sum = 0, n;
+    int x, y;
+    assert_non_null(cache);
+    assert_true(fog->g == 0);
+    for (y = 0; y < s->height; y++)
+        for (x = 0; x < s->width; x++) {
+            ray r = camera_ray(&cam, x + 0.5, y + 0.5);
+            hit h;
+            march m;
+            double d[VR_MAX_OBJECTS], L_cached = 0, L_exact = 0, T = 1;
+            int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
+            march_begin(&m, &cached, r, 0, on_surface ? h.t : INFINITY, s->march.step, 0.5, 0);
+            while (march_next(&m)) {
+                vr_vec3 p = ray_at(r, m.z), to = sub(s->lights[0].position, p);
+                vr_vec3 sigma_t = extinction_at(&m, p, d);
+                double dist = length(to), weight = step_weight(sigma_t.y, m.dz), T_shadow;
+                rng rnd = rng_for_pixel(0, 0);
+                ray shadow;
+                shadow.origin = p;
+                shadow.dir = scale(to, 1 / dist);
+                T_shadow = nearest_surface(s, shadow, hit_epsilon(p), dist, NULL) ? 0 :
+                           exp(-optical_depth(&exact, shadow, 0, dist, s->march.shadow_step, 0.5, NULL).y);
+                L_cached += T * in_scattering(&m, d, p, scale(r.dir, -1), 1, &rnd).y * weight;
+                L_exact += T * d[0] * fog->sigma_s.y / (4 * PI) * s->lights[0].intensity.y / (dist * dist) *
+                           T_shadow * weight;
+                T *= exp(-sigma_t.y * m.dz);
+            }
+            se += (L_cached - L_exact) * (L_cached - L_exact);
+            sum += L_exact;
+        }
+    n = (double)s->width * s->height;
+    cache_free(cache, s->n_objects);
+    vr_scene_free(s);
+    return sqrt(se / n) / (sum / n);
+}
+
+/* sigma_t 20 in a ball of radius 1 lit from the side: the light goes in
+   about 1 / sigma_t = 0.05, less than a cell (0.065), so the image is the
+   lit rim, where tau has a kink at the boundary (0 outside the medium). */
+static void light_cache_should_match_exact_shadows_at_a_dense_lit_boundary(void **state)
+{
+    double error = cache_error_in_image(
+        "image 32 24\ncamera eye 0 0 4 target 0 0 0 fov 40\n"
+        "march step 0.005 shadow_step 0.005 jitter off light_cache 32\n"
+        "light point position 4 1 0 intensity 100 100 100\n"
+        "medium m sigma_a 2 2 2 sigma_s 18 18 18\nsphere center 0 0 0 radius 1 medium m\n");
+    (void)state;
+    if (!(error < 0.01)) fail_msg("relative RMSE of the cache %.4f", error);
+}
+
+/* An opaque ball inside fog, lit from above: its shadow in the fog is
+   where the light's visibility is 0, an edge that no grid of nodes can
+   hold sharper than a cell. */
+static void light_cache_should_keep_an_opaque_balls_shadow_in_fog(void **state)
+{
+    double error = cache_error_in_image(
+        "image 32 24\ncamera eye 0 0 5 target 0 0 0 fov 40\n"
+        "march step 0.02 shadow_step 0.02 jitter off light_cache 16\n"
+        "light point position 0.3 1.8 0.2 intensity 20 20 20\nmaterial ball diffuse 0.5 0.5 0.5\n"
+        "medium m sigma_a 0.2 0.2 0.2 sigma_s 1 1 1\n"
+        "box min -1.5 -1.5 -0.5 max 1.5 1.5 0.5 medium m\nsphere center 0 0.6 0 radius 0.3 material ball\n");
+    (void)state;
+    if (!(error < 0.01)) fail_msg("relative RMSE of the cache %.4f", error);
 }
 
 /* ----------------------------------------------------------------------
@@ -1894,15 +1993,18 @@ static void constant_grid_should_render_like_the_homogeneous_medium(void **state
     snprintf(density, sizeof density, "density grid %s", path);
     grid = lit_sphere(density);
     homogeneous = lit_sphere("density constant");
-    /* With the light cache the shadow rays draw no random numbers (the
-       grid's nodes are marched, the homogeneous ones take sigma_t L), so
-       both renders draw the same ones and only rounding tells them apart. */
+    /* With the light cache and jitter off the shadow rays draw no random
+       numbers (the grid's nodes are marched, the homogeneous ones take
+       sigma_t L), so both renders draw the same ones. Rounding tells them
+       apart, and so does a cell that the cache marks in one (its check is
+       a threshold) and reads in the other: both within CACHE_TOLERANCE. */
     grid->march.light_cache = homogeneous->march.light_cache = 16;
+    grid->march.jitter = homogeneous->march.jitter = 0;
     a = render_with(grid, 0, 3);
     b = render_with(homogeneous, 0, 3);
     error = relative_rmse(a, b, (size_t)24 * 18 * 3);
     unlink(path);
-    if (!(error < 1e-5)) fail_msg("relative RMSE %g", error);
+    if (!(error < 1e-3)) fail_msg("relative RMSE %g", error);
     free(a); free(b);
     vr_scene_free(grid); vr_scene_free(homogeneous);
 }
@@ -2250,6 +2352,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(cache_nodes_should_hold_the_marched_shadow_transmittance),
         cmocka_unit_test(cached_transmittance_should_interpolate_trilinearly),
         cmocka_unit_test(light_cache_image_should_match_brute_force_within_one_percent),
+        cmocka_unit_test(light_cache_should_match_exact_shadows_at_a_dense_lit_boundary),
+        cmocka_unit_test(light_cache_should_keep_an_opaque_balls_shadow_in_fog),
         cmocka_unit_test(phase_functions_should_integrate_to_one),
         cmocka_unit_test(phase_should_integrate_to_one_over_directions),
         cmocka_unit_test(hg_mean_cosine_should_equal_g),
