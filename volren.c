@@ -2,18 +2,27 @@
    docs/theory.md next to this file: each equation there names the function
    here that implements it.
 
-   Contents, in the order a student learns them (grep for the tag):
-     >>config      constants, each with its reason; errors and allocations
+   Three parts (grep for the tags):
+
+   Part I, the lecture, in its order: read alone, it is the whole lecture.
+     >>config      the lecture's constants, each with its reason
      >>vec         vector math
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
-     >>density     media and their density fields d(x), voxel grids (and >>stats)
-     >>lanes       the fast noise: the same fBm, four octaves at once (beyond the lecture)
+     >>density     media and their density fields d(x): puff, noise, plume, voxel grid
      >>phase       isotropic and Henyey-Greenstein phase functions
-     >>march       transmittance, the jittered quadrature, Russian roulette
-     >>cache       the light cache: shadow transmittance on a grid
+     >>march       the spans and steps of a ray, optical depth, shadow rays
      >>integrator  the simple volume integrator of one camera ray
-     >>camera      pixels to rays, and the parallel render loop
+     >>camera      pixels to rays
+   Part II, beyond the lecture: each optional, each hooked into Part I at
+   one named call, each tested against what it stands in for.
+     >>roulette    Russian roulette for the marches
+     >>ratio       ratio tracking: unbiased shadow rays without a step
+     >>lanes       the fast noise: the same fBm, four octaves at once
+     >>cache       the light cache: the media's optical depth on a grid
+   Part III, the framework.
+     >>errors      messages and allocations
+     >>render      the parallel render loop
      >>parser      scene text to vr_scene, with FILE:LINE errors
      >>output      PNG and EXR, written atomically (and >>grid files, .vol)
      >>cli         the command line: render, diff, bake */
@@ -41,6 +50,11 @@
 #include <omp.h>
 #endif
 
+/* ######################################################################
+   Part I: the lecture. Everything a student reads next to the slides,
+   in the lecture's order; alone, it is the whole lecture.
+   ###################################################################### */
+
 /* ======================================================================
    >>config
    ====================================================================== */
@@ -63,124 +77,9 @@
    lands on a light finite (scene units). */
 #define LIGHT_MIN_DISTANCE 1e-4
 
-/* Russian roulette starts once a march's weight in the pixel, w max(T),
-   falls below this: the light still to come is at most 1% of what it would
-   be unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
-#define RR_THRESHOLD 0.01
-
 /* Two vectors whose normalized cross product is shorter than this are
    taken as parallel (the camera's up and forward). */
 #define PARALLEL_EPSILON 1e-9
-
-/* The noise's lane loops (gradient_noise_lanes) are compiled twice, for
-   any x86-64 CPU and for one with AVX2 (x86-64-v3), and the program picks
-   one for the CPU it runs on when it starts (GCC's and clang's
-   target_clones, which needs an ELF system's ifunc). So the portable
-   build runs the noise near the speed of a -march=native one, and the
-   Makefile's -ffp-contract=off keeps both versions' floats the same, bit
-   for bit. Elsewhere (aarch64, macOS) there is one version. */
-#if defined(__x86_64__) && defined(__ELF__) && defined(__has_attribute)
-#if __has_attribute(target_clones)
-#define VR_SIMD_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
-#endif
-#endif
-#ifndef VR_SIMD_CLONES
-#define VR_SIMD_CLONES
-#endif
-
-#if defined(__GNUC__)
-#define VR_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
-#else
-#define VR_PRINTF(fmt, args)
-#endif
-
-/* The value of macro x as a string literal, for a limit in constant text. */
-#define STRINGIFY(x) #x
-#define STRING_OF(x) STRINGIFY(x)
-
-/* Errors: every call that fails fills the caller's vr_error through these;
-   and allocations, which the tests can make fail. */
-
-/* Bytes of one piece of quoted input in a message, "..." and NUL included:
-   a whole name (VR_MAX_NAME characters) fits, and two quotes leave room in
-   vr_error's message for the rest, the hint that says how to fix it. */
-#define QUOTE_SIZE 96
-
-/* Bytes a message shows for input byte c: itself, or 4 for \xNN. */
-static size_t shown_width(unsigned char c) { return c >= 0x20 && c <= 0x7e ? 1 : 4; }
-
-/* Input text as a message shows it: printable ASCII (0x20..0x7e) as it is,
-   any other byte as \xNN, so that a scene or an argument of binary garbage
-   cannot send control bytes or terminal escape sequences to the terminal
-   that shows the message. The result fits in size (>= 4) bytes: text that
-   does not fit is cut and ends in "...", so that a long token cannot crowd
-   the rest out of the message. Writes to buf and returns it. */
-static const char *printable(const char *text, char *buf, size_t size)
-{
-    static const char hex[] = "0123456789abcdef";
-    const unsigned char *c;
-    size_t n = 0, shown = 0, room;
-    for (c = (const unsigned char *)text; *c; c++) shown += shown_width(*c);
-    room = shown < size ? size - 1 : size - 4;  /* cut: room for "..." */
-    for (c = (const unsigned char *)text; *c && n + shown_width(*c) <= room; c++) {
-        if (shown_width(*c) == 1) {
-            buf[n++] = (char)*c;
-        } else {
-            buf[n++] = '\\';
-            buf[n++] = 'x';
-            buf[n++] = hex[*c >> 4];
-            buf[n++] = hex[*c & 15];
-        }
-    }
-    if (*c) {
-        memcpy(buf + n, "...", 3);
-        n += 3;
-    }
-    buf[n] = '\0';
-    return buf;
-}
-
-/* Fills err (NULL: nothing to fill); the file name is shown printable. The
-   callers quote input text through printable(), so all of it is. */
-static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
-{
-    if (!err) return;
-    printable(file ? file : "", err->file, sizeof err->file);
-    err->line = line;
-    vsnprintf(err->message, sizeof err->message, fmt, ap);
-}
-
-/* An error about a whole file, or about no file (file NULL), with no line:
-   fills err, returns status. */
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-    VR_PRINTF(4, 5);
-static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    set_error(err, file, 0, fmt, ap);
-    va_end(ap);
-    return status;
-}
-
-/* Every allocation of this file goes through alloc() or alloc_zeroed():
-   malloc and calloc, unless built with VR_TEST_ALLOC (tests/test_volren.c
-   defines it). Then, while alloc_countdown > 0, the allocation that counts
-   it down to 0 fails as malloc would, so that the suite can reach every
-   VR_ERR_NOMEM path. (volren allocates outside its parallel loops only.) */
-#ifdef VR_TEST_ALLOC
-static long alloc_countdown;  /* 0: none fails; n: the n-th allocation from now fails */
-static int alloc_fails(void)
-{
-    if (alloc_countdown <= 0 || --alloc_countdown > 0) return 0;
-    errno = ENOMEM;
-    return 1;
-}
-#else
-#define alloc_fails() 0
-#endif
-static void *alloc(size_t size) { return alloc_fails() ? NULL : malloc(size); }
-static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL : calloc(n, size); }
 
 /* ======================================================================
    >>vec
@@ -608,117 +507,6 @@ static double density_at(render_context *ctx, const vr_medium *m, const vr_objec
     }
 }
 
-/* An upper bound of d(x), for ratio tracking's majorant. Each corner of
-   the gradient noise is g . offset with two components of g +-1 and the
-   offset's in [-1, 1], so |noise| <= 2, and so is |fBm| (weights sum to 1):
-   noise and plume d <= 1 + 2 amplitude. A grid is bounded by its largest
-   voxel. */
-static double density_bound(const vr_density *d)
-{
-    double bound = 0;
-    size_t i, n;
-    switch (d->kind) {
-    case VR_DENSITY_NOISE:
-    case VR_DENSITY_PLUME:
-        return 1 + 2 * d->amplitude;
-    case VR_DENSITY_GRID:
-        n = (size_t)d->grid_size[0] * (size_t)d->grid_size[1] * (size_t)d->grid_size[2];
-        for (i = 0; i < n; i++) bound = fmax(bound, d->grid[i]);
-        return d->scale * bound;
-    default:
-        return 1;  /* constant and puff */
-    }
-}
-
-/* ======================================================================
-   >>lanes  The fast noise (beyond the lecture): gradient_noise() of many
-   octaves at once, with a memo of the lattice hashes. fBm's octaves are
-   independent noises, so they are computed side by side,
-   NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
-   seed[l]. The loops do the same branch-free arithmetic in each lane, which
-   the compiler turns into SIMD instructions (-O3): four octaves cost little
-   more than one. Each lane does exactly what gradient_noise() does, in the
-   same order, so the values are the same bit for bit.
-   ====================================================================== */
-#ifndef VR_PLAIN_NOISE  /* the whole section */
-#define NOISE_LANES 4
-
-/* A memo of the corner hashes of the cells the last lookup fell in, one
-   per thread and per group of seeds. A march's next step is most often in
-   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
-   in 5), and then the 14 hashes a lane are not needed. It changes nothing
-   but the time: noise_memo_should_not_change_the_noise. */
-typedef struct {
-    int      filled;                          /* 0 until the first lookup */
-    uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
-    uint32_t cell[3][NOISE_LANES];
-    uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
-} noise_memo;
-#define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
-struct noise_memos { noise_memo memo[NOISE_MEMOS]; };  /* one a render thread, in its context */
-
-VR_SIMD_CLONES
-static void gradient_noise_lanes(struct noise_memos *memo, vr_vec3 p, const double frequency[NOISE_LANES],
-                                 const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
-{
-    noise_memo *m = &memo->memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
-    uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
-    float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
-    uint32_t changed = !m->filled;
-    int a, k, l;
-    for (a = 0; a < 3; a++) {
-        double pa = noise_wrap(axis(p, a));
-        for (l = 0; l < NOISE_LANES; l++) {
-            double x = pa * frequency[l], corner = floor(x);
-            cell[a][l] = (uint32_t)(int32_t)corner;
-            offset[a][l] = (float)(x - corner);
-        }
-    }
-    for (l = 0; l < NOISE_LANES; l++)
-        changed |= (m->seed[l] ^ seed[l]) | (m->cell[0][l] ^ cell[0][l]) | (m->cell[1][l] ^ cell[1][l]) |
-                   (m->cell[2][l] ^ cell[2][l]);
-    if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
-        for (l = 0; l < NOISE_LANES; l++) {
-            uint32_t hx[2], hxy[4];  /* the x and the x, y steps the corners share */
-            hx[0] = hash_x(seed[l], cell[0][l]);
-            hx[1] = hash_x(seed[l], cell[0][l] + 1);
-            for (k = 0; k < 4; k++) hxy[k] = hash_xy(hx[k & 1], cell[1][l] + (k >> 1));
-            for (k = 0; k < 8; k++) m->hash[k][l] = hash_xyz(hxy[k & 3], cell[2][l] + (k >> 2));
-            m->seed[l] = seed[l];
-            for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
-        }
-        m->filled = 1;
-    }
-    for (l = 0; l < NOISE_LANES; l++) {
-        float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
-        float u = fade(x), v = fade(y), w = fade(z);
-        for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
-        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
-                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
-    }
-}
-
-/* fbm(), its octaves NOISE_LANES at a time. Lanes past the last octave
-   compute a value nobody adds. */
-static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32_t seed)
-{
-    static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
-        1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
-    double sum = 0, amplitude = 1;
-    uint32_t seeds[NOISE_LANES];
-    float noise[NOISE_LANES];
-    int k, l;
-    for (k = 0; k < octaves; k += NOISE_LANES) {
-        for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
-        gradient_noise_lanes(memo, p, frequency + k, seeds, noise);
-        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
-    }
-    return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
-}
-#else
-struct noise_memos { int unused; };  /* the plain noise keeps no memo */
-#endif  /* VR_PLAIN_NOISE */
-
 /* ======================================================================
    >>phase  Both directions point away from the scattering point:
    w_camera towards the camera, w_light towards the light. Light going
@@ -913,6 +701,11 @@ static vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
     return sigma_t;
 }
 
+/* Part II (beyond the lecture) hooks into this part at a few named calls,
+   each optional and each tested against the plain computation it stands
+   in for: Russian roulette in the marches (>>roulette), ratio tracking
+   for shadow rays (>>ratio), the light cache for T_shadow (>>cache), and
+   the fast noise (>>lanes, FBM above). */
 /* Russian roulette for a march (NULL: none). The light a march finds
    reaches the camera times w T: T its own transmittance so far, w the
    transmittance in front of it, 1 for a camera ray and the camera ray's T
@@ -923,6 +716,363 @@ typedef struct {
     double w;         /* in (0, 1] */
     double tau_free;  /* log(w / RR_THRESHOLD): below this optical depth, no roulette */
 } roulette;
+
+static roulette roulette_of(rng *rnd, double weight);
+static int survives_roulette(vr_vec3 *T, const roulette *rr);
+static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr);
+static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t_max, const roulette *rr);
+static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
+                                           vr_vec3 w, double dist, rng *rnd);
+
+/* Optical depth tau = integral_{t_min}^{t_max} sigma_t(s) ds along r, ray
+   marched with step dt and offset xi; T = exp(-tau) (Beer-Lambert).
+   docs/theory.md, "Attenuation". Surfaces are not considered here. With
+   roulette (NULL for the plain march), a march whose light becomes
+   negligible may stop early with tau = infinity (tau_survives_roulette). */
+static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max,
+                             double dt, double xi, const roulette *rr)
+{
+    march m;
+    vr_vec3 tau = v3s(0);
+    march_begin(&m, ctx, r, t_min, t_max, dt, xi, 1);
+    while (march_next(&m)) {
+        /* SOLUTION BEGIN transmittance
+           TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
+           with z_j = m.z and dz_j = m.dz the step march_next() gives
+           (extinction_at() gives sigma_t at a point, ray_at() the point).
+           STUB: (void)r; */
+        tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
+        /* SOLUTION END */
+        if (rr && !tau_survives_roulette(&tau, rr)) {
+            tau = v3s(INFINITY);
+            break;
+        }
+    }
+    ctx->stats.shadow_steps += (uint64_t)m.steps;
+    return tau;
+}
+
+/* 1 when an opaque surface lies between x and a light at distance dist
+   along unit direction w. */
+static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist)
+{
+    ray r;
+    r.origin = x;
+    r.dir = w;
+    return nearest_surface(s, r, hit_epsilon(x), dist, NULL);
+}
+
+/* T_shadow from x to a light at distance dist along unit direction w:
+   0 behind an opaque surface, else exp(-tau) marched with shadow_step
+   (march transmittance quadrature, the default) or ratio tracking.
+   T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
+   up to x, the weight of the shadow ray's light, for the roulette. */
+static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, double dist,
+                                    double T_camera, rng *rnd)
+{
+    const vr_scene *s = ctx->scene;
+    roulette rr;
+    ray r;
+    double xi;
+    r.origin = x;
+    r.dir = w;
+    ctx->stats.shadow_rays++;
+    if (light_blocked(s, x, w, dist)) return v3s(0);
+    rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
+    if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
+    /* SOLUTION BEGIN in_scattering
+       TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
+       towards the light by optical_depth() with shadow_step and one offset
+       xi per ray (0.5 with jitter off); pass &rr on for the roulette.
+       STUB: (void)xi;
+       STUB: return v3s(1); */
+    xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
+    return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
+    /* SOLUTION END */
+}
+
+/* T_shadow from x, in the march's current span, to light number light at
+   distance dist along w: the shadow ray marched (shadow_transmittance), or
+   with the light cache (beyond the lecture, >>cache) read from the grid of
+   the span's first medium object, which covers x. */
+static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3 w, double dist,
+                                   double T_camera, rng *rnd)
+{
+    if (m->ctx->cache) return cached_shadow_transmittance(m->ctx, m->object[0], light, x, w, dist, rnd);
+    return shadow_transmittance(m->ctx, x, w, dist, T_camera, rnd);
+}
+
+/* ======================================================================
+   >>integrator  The simple volume integrator (docs/theory.md, "The
+   integrator"): a camera ray gathers, attenuated on the way, the emission
+   and in-scattering of every medium it crosses, then adds the first
+   surface's direct light, or the background, times the transmittance of
+   the whole way.
+   ====================================================================== */
+
+/* Light from point lights scattered at x towards the camera, per unit
+   length (the lecture's sigma_s L_s):
+     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2
+   T_camera is the camera ray's transmittance up to x (for the roulette). */
+static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera,
+                             double T_camera, rng *rnd)
+{
+    const vr_scene *s = m->s;
+    vr_vec3 sum = v3s(0);
+    int i, k, scatters = 0;
+    for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
+    if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
+    /* SOLUTION BEGIN in_scattering
+       TODO (lecture: in-scattering): S(x) = sum over lights of
+       [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
+       with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from light_transmittance()
+       (pass it m, the light's index, T_camera and rnd), f_p from phase_hg() or
+       phase_isotropic() (g = 0).
+       STUB: (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
+       STUB: (void)phase_hg; (void)phase_isotropic; (void)light_transmittance; */
+    for (i = 0; i < s->n_lights; i++) {
+        const vr_light *light = &s->lights[i];
+        vr_vec3 to_light = sub(light->position, x);
+        double dist = length(to_light), r;
+        vr_vec3 w_light, L_i, sigma_s_fp = v3s(0);
+        if (dist == 0) continue;  /* no direction to a light exactly here */
+        w_light = scale(to_light, 1.0 / dist);
+        r = max2(dist, LIGHT_MIN_DISTANCE);
+        L_i = scale(light->intensity, 1.0 / (r * r));
+        L_i = mul(L_i, light_transmittance(m, i, x, w_light, dist, T_camera, rnd));
+        if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
+        for (k = 0; k < m->n; k++) {
+            const vr_medium *med = &s->media[m->object[k]->medium];
+            double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, w_light));
+            sigma_s_fp = add(sigma_s_fp, scale(med->sigma_s, d[k] * f_p));
+        }
+        sum = add(sum, mul(sigma_s_fp, L_i));
+    }
+    /* SOLUTION END */
+    return sum;
+}
+
+/* Weight of one step of length dz under constant sigma_t:
+     integral_0^dz exp(-sigma_t s) ds = (1 - exp(-sigma_t dz)) / sigma_t
+   the average transmittance over the step times dz. It makes emission
+   exact for a homogeneous medium at any step (in-scattering, whose light
+   varies along the step, converges as the step shrinks), and it never
+   exceeds dz or 1 / sigma_t, so a dense medium cannot overshoot. */
+static double step_weight(double sigma_t, double dz)
+{
+    /* SOLUTION BEGIN emission
+       TODO (docs/theory.md, "The step weight"): the average transmittance
+       over the step times dz, (1 - exp(-sigma_t dz)) / sigma_t, and dz
+       where sigma_t = 0 (expm1 keeps it accurate for small sigma_t dz).
+       STUB: (void)sigma_t; (void)dz;
+       STUB: return 0; */
+    return sigma_t > 0 ? -expm1(-sigma_t * dz) / sigma_t : dz;
+    /* SOLUTION END */
+}
+
+/* The terms of the simple volume integrator for one camera ray, the
+   lecture's "add together", kept apart for the AOV layers (--aov):
+     L = surface + background + emission + scattering */
+typedef struct {
+    vr_vec3 surface;     /* T_view times the first surface's direct light */
+    vr_vec3 background;  /* T_view times the background, for a ray that leaves */
+    vr_vec3 emission;    /* integral T e dz */
+    vr_vec3 scattering;  /* integral T sigma_s L_s dz */
+    vr_vec3 T_view;      /* transmittance of the whole way */
+    vr_vec3 tau;         /* optical depth marched (until roulette stopped the march) */
+    double  steps;       /* camera march steps */
+} ray_terms;
+
+/* The emission of the span's media at a point where their densities are
+   d:  e(x) = sum_k d_k e_k  (radiance added per unit length). */
+static vr_vec3 emission_at(const march *m, const double *d)
+{
+    vr_vec3 e = v3s(0);
+    int k;
+    /* SOLUTION BEGIN emission
+       TODO (lecture: emission): e(x) = sum over the span's media of d_k e_k,
+       with d[k] medium k's density here, m->object[k] its object and
+       m->s->media[m->object[k]->medium].emission its e_k.
+       STUB: (void)m; (void)d; (void)k; */
+    for (k = 0; k < m->n; k++) e = add(e, scale(m->s->media[m->object[k]->medium].emission, d[k]));
+    /* SOLUTION END */
+    return e;
+}
+
+/* The step weight of each channel (step_weight); one for grey media. */
+static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
+{
+    if (grey(sigma_t)) return v3s(step_weight(sigma_t.x, dz));
+    return v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
+}
+
+/* March a camera ray through the media between t_min and t_max:
+     L = integral T(a, z) [e(z) + S(z)] dz  ~  sum_j T_j [e(z_j) + S(z_j)] w_j
+     T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
+   Returns L; *out receives its emission and scattering parts, the
+   transmittance T_view of the whole segment, the optical depth and steps. */
+static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
+                                rng *rnd, ray_terms *out)
+{
+    const vr_scene *s = ctx->scene;
+    march m;
+    double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
+    vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
+    double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
+    roulette rr = roulette_of(rnd, 1);
+    march_begin(&m, ctx, r, t_min, t_max, s->march.step, xi, 0);
+    while (march_next(&m)) {
+        vr_vec3 x = ray_at(r, m.z);
+        vr_vec3 sigma_t = extinction_at(&m, x, d);
+        vr_vec3 S = in_scattering(&m, d, x, w_camera, max3(T), rnd);
+        vr_vec3 weight = step_weights(sigma_t, m.dz);
+        L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
+        L_s = add(L_s, mul(T, mul(S, weight)));
+        /* SOLUTION BEGIN transmittance
+           TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
+           STUB: (void)0; */
+        T = mul(T, vexp(scale(sigma_t, -m.dz)));
+        /* SOLUTION END */
+        tau = add(tau, scale(sigma_t, m.dz));  /* for the optical depth AOV */
+        if (!survives_roulette(&T, &rr)) {
+            T = v3s(0);  /* nothing behind can be seen */
+            break;
+        }
+    }
+    out->emission = L_e;
+    out->scattering = L_s;
+    out->T_view = T;
+    out->tau = tau;
+    out->steps = (double)m.steps;
+    ctx->stats.camera_steps += (uint64_t)m.steps;
+    return add(L_e, L_s);
+}
+
+/* Lambertian surface lit by the point lights:
+     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow
+   T_camera: the camera ray's transmittance to the surface (for the roulette). */
+static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera, rng *rnd)
+{
+    const vr_scene *s = ctx->scene;
+    const vr_material *mat = &s->materials[s->objects[h->object].material];
+    vr_vec3 sum = v3s(0);
+    int i;
+    for (i = 0; i < s->n_lights; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, h->point);
+        double dist = length(to_light), cos_theta, r;
+        vr_vec3 w_light;
+        if (dist == 0) continue;
+        w_light = scale(to_light, 1.0 / dist);
+        cos_theta = dot(h->normal, w_light);
+        if (cos_theta <= 0) continue;  /* the light is behind the surface */
+        r = max2(dist, LIGHT_MIN_DISTANCE);
+        sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
+                           shadow_transmittance(ctx, h->point, w_light, dist, T_camera, rnd)));
+    }
+    return scale(mul(mat->albedo, sum), 1.0 / PI);
+}
+
+/* Radiance arriving at the ray's origin from direction -r.dir, and its
+   terms into *t:
+     L = L_media + T_view * (L_surface or background) */
+static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
+{
+    const vr_scene *s = ctx->scene;
+    hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
+    int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
+    vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
+    t->surface = t->background = v3s(0);
+    if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
+    if (on_surface) t->surface = mul(t->T_view, shade_surface(ctx, &h, max3(t->T_view), rnd));
+    else t->background = mul(t->T_view, s->background);
+    return add(L, add(t->surface, t->background));
+}
+
+
+/* ======================================================================
+   >>camera
+   ====================================================================== */
+
+typedef struct {
+    vr_vec3 eye, forward, right, up;  /* orthonormal frame; right-handed */
+    double  tan_half;                 /* tan(fov / 2) */
+    double  aspect;                   /* width / height */
+    int     width, height;            /* pixels */
+} camera_frame;
+
+/* right = normalize(cross(forward, up)), up' = cross(right, forward). */
+static camera_frame camera_frame_of(const vr_scene *s)
+{
+    camera_frame c;
+    c.eye = s->camera.eye;
+    c.forward = normalize(sub(s->camera.target, s->camera.eye));
+    c.right = normalize(cross(c.forward, s->camera.up));
+    c.up = cross(c.right, c.forward);
+    c.tan_half = tan(0.5 * s->camera.fov * PI / 180.0);
+    c.width = s->width;
+    c.height = s->height;
+    c.aspect = (double)s->width / s->height;
+    return c;
+}
+
+/* The ray through image position (px, py), pixel (0, 0) top-left:
+     dir = forward + (2 px / W - 1) tan(fov/2) (W/H) right + (1 - 2 py / H) tan(fov/2) up' */
+static ray camera_ray(const camera_frame *c, double px, double py)
+{
+    ray r;
+    double sx = (2 * px / c->width - 1) * c->tan_half * c->aspect;
+    double sy = (1 - 2 * py / c->height) * c->tan_half;
+    r.origin = c->eye;
+    r.dir = normalize(add(c->forward, add(scale(c->right, sx), scale(c->up, sy))));
+    return r;
+}
+
+/* The mean of spp samples at jittered positions inside pixel (x, y): a box
+   filter. aov (NULL, or VR_AOV_CHANNELS floats) receives the mean of each term. */
+static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
+                            int spp, uint64_t seed, float *aov)
+{
+    rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
+    vr_vec3 sum = v3s(0), layer[6];
+    double steps = 0;
+    int i, k;
+    for (k = 0; k < 6; k++) layer[k] = v3s(0);
+    for (i = 0; i < spp; i++) {
+        double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
+        ray_terms t;
+        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
+        layer[0] = add(layer[0], t.surface);
+        layer[1] = add(layer[1], t.background);
+        layer[2] = add(layer[2], t.emission);
+        layer[3] = add(layer[3], t.scattering);
+        layer[4] = add(layer[4], t.T_view);
+        layer[5] = add(layer[5], t.tau);
+        steps += t.steps;
+    }
+    for (k = 0; aov && k < 6; k++) {
+        aov[3 * k] = (float)(layer[k].x / spp);
+        aov[3 * k + 1] = (float)(layer[k].y / spp);
+        aov[3 * k + 2] = (float)(layer[k].z / spp);
+    }
+    if (aov) aov[18] = (float)(steps / spp);
+    return scale(sum, 1.0 / spp);
+}
+
+/* ######################################################################
+   Part II: beyond the lecture. Each piece is optional, hooks into Part I
+   at one named place, and is tested against what it stands in for.
+   ###################################################################### */
+
+/* ======================================================================
+   >>roulette  Russian roulette (docs/theory.md, "Russian roulette"):
+   a march whose light becomes negligible stops at random, and one that
+   goes on counts for more, so the expected value is unchanged.
+   ====================================================================== */
+
+/* Russian roulette starts once a march's weight in the pixel, w max(T),
+   falls below this: the light still to come is at most 1% of what it would
+   be unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
+#define RR_THRESHOLD 0.01
 
 static roulette roulette_of(rng *rnd, double w)
 {
@@ -960,32 +1110,32 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
     return 1;
 }
 
-/* Optical depth tau = integral_{t_min}^{t_max} sigma_t(s) ds along r, ray
-   marched with step dt and offset xi; T = exp(-tau) (Beer-Lambert).
-   docs/theory.md, "Attenuation". Surfaces are not considered here. With
-   roulette (NULL for the plain march), a march whose light becomes
-   negligible may stop early with tau = infinity (tau_survives_roulette). */
-static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max,
-                             double dt, double xi, const roulette *rr)
+/* ======================================================================
+   >>ratio  Ratio tracking (docs/theory.md, "Ratio tracking"): an
+   unbiased shadow transmittance without a step, against a majorant of
+   the extinction.
+   ====================================================================== */
+
+/* An upper bound of d(x), for ratio tracking's majorant. Each corner of
+   the gradient noise is g . offset with two components of g +-1 and the
+   offset's in [-1, 1], so |noise| <= 2, and so is |fBm| (weights sum to 1):
+   noise and plume d <= 1 + 2 amplitude. A grid is bounded by its largest
+   voxel. */
+static double density_bound(const vr_density *d)
 {
-    march m;
-    vr_vec3 tau = v3s(0);
-    march_begin(&m, ctx, r, t_min, t_max, dt, xi, 1);
-    while (march_next(&m)) {
-        /* SOLUTION BEGIN transmittance
-           TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
-           with z_j = m.z and dz_j = m.dz the step march_next() gives
-           (extinction_at() gives sigma_t at a point, ray_at() the point).
-           STUB: (void)r; */
-        tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
-        /* SOLUTION END */
-        if (rr && !tau_survives_roulette(&tau, rr)) {
-            tau = v3s(INFINITY);
-            break;
-        }
+    double bound = 0;
+    size_t i, n;
+    switch (d->kind) {
+    case VR_DENSITY_NOISE:
+    case VR_DENSITY_PLUME:
+        return 1 + 2 * d->amplitude;
+    case VR_DENSITY_GRID:
+        n = (size_t)d->grid_size[0] * (size_t)d->grid_size[1] * (size_t)d->grid_size[2];
+        for (i = 0; i < n; i++) bound = fmax(bound, d->grid[i]);
+        return d->scale * bound;
+    default:
+        return 1;  /* constant and puff */
     }
-    ctx->stats.shadow_steps += (uint64_t)m.steps;
-    return tau;
 }
 
 /* A medium's majorant: its density bound times its largest extinction
@@ -1034,44 +1184,115 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
     return T;
 }
 
-/* 1 when an opaque surface lies between x and a light at distance dist
-   along unit direction w. */
-static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist)
+/* ======================================================================
+   >>lanes  The fast noise (beyond the lecture): gradient_noise() of many
+   octaves at once, with a memo of the lattice hashes. fBm's octaves are
+   independent noises, so they are computed side by side,
+   NOISE_LANES at once: lane l is the noise of p scaled by frequency[l] with
+   seed[l]. The loops do the same branch-free arithmetic in each lane, which
+   the compiler turns into SIMD instructions (-O3): four octaves cost little
+   more than one. Each lane does exactly what gradient_noise() does, in the
+   same order, so the values are the same bit for bit.
+   ====================================================================== */
+#ifndef VR_PLAIN_NOISE  /* the whole section */
+/* The noise's lane loops (gradient_noise_lanes) are compiled twice, for
+   any x86-64 CPU and for one with AVX2 (x86-64-v3), and the program picks
+   one for the CPU it runs on when it starts (GCC's and clang's
+   target_clones, which needs an ELF system's ifunc). So the portable
+   build runs the noise near the speed of a -march=native one, and the
+   Makefile's -ffp-contract=off keeps both versions' floats the same, bit
+   for bit. Elsewhere (aarch64, macOS) there is one version. */
+#if defined(__x86_64__) && defined(__ELF__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define VR_SIMD_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#endif
+#endif
+#ifndef VR_SIMD_CLONES
+#define VR_SIMD_CLONES
+#endif
+
+#define NOISE_LANES 4
+
+/* A memo of the corner hashes of the cells the last lookup fell in, one
+   per thread and per group of seeds. A march's next step is most often in
+   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
+   in 5), and then the 14 hashes a lane are not needed. It changes nothing
+   but the time: noise_memo_should_not_change_the_noise. */
+typedef struct {
+    int      filled;                          /* 0 until the first lookup */
+    uint32_t seed[NOISE_LANES];               /* the key: seeds and cells */
+    uint32_t cell[3][NOISE_LANES];
+    uint32_t hash[8][NOISE_LANES];            /* corner k's hash, lane l */
+} noise_memo;
+#define NOISE_MEMOS 8  /* by seed / NOISE_LANES: fBm's octave groups, the plume's 3 fields */
+struct noise_memos { noise_memo memo[NOISE_MEMOS]; };  /* one a render thread, in its context */
+
+VR_SIMD_CLONES
+static void gradient_noise_lanes(struct noise_memos *memo, vr_vec3 p, const double frequency[NOISE_LANES],
+                                 const uint32_t seed[NOISE_LANES], float out[NOISE_LANES])
 {
-    ray r;
-    r.origin = x;
-    r.dir = w;
-    return nearest_surface(s, r, hit_epsilon(x), dist, NULL);
+    noise_memo *m = &memo->memo[seed[0] / NOISE_LANES % NOISE_MEMOS];
+    uint32_t cell[3][NOISE_LANES];  /* the lattice corner of each lane's cell */
+    float offset[3][NOISE_LANES];   /* and the point's offset from it, in [0, 1) */
+    uint32_t changed = !m->filled;
+    int a, k, l;
+    for (a = 0; a < 3; a++) {
+        double pa = noise_wrap(axis(p, a));
+        for (l = 0; l < NOISE_LANES; l++) {
+            double x = pa * frequency[l], corner = floor(x);
+            cell[a][l] = (uint32_t)(int32_t)corner;
+            offset[a][l] = (float)(x - corner);
+        }
+    }
+    for (l = 0; l < NOISE_LANES; l++)
+        changed |= (m->seed[l] ^ seed[l]) | (m->cell[0][l] ^ cell[0][l]) | (m->cell[1][l] ^ cell[1][l]) |
+                   (m->cell[2][l] ^ cell[2][l]);
+    if (changed) {  /* hash the 8 corners: corner k is +1 along axis a where bit a of k is set */
+        for (l = 0; l < NOISE_LANES; l++) {
+            uint32_t hx[2], hxy[4];  /* the x and the x, y steps the corners share */
+            hx[0] = hash_x(seed[l], cell[0][l]);
+            hx[1] = hash_x(seed[l], cell[0][l] + 1);
+            for (k = 0; k < 4; k++) hxy[k] = hash_xy(hx[k & 1], cell[1][l] + (k >> 1));
+            for (k = 0; k < 8; k++) m->hash[k][l] = hash_xyz(hxy[k & 3], cell[2][l] + (k >> 2));
+            m->seed[l] = seed[l];
+            for (a = 0; a < 3; a++) m->cell[a][l] = cell[a][l];
+        }
+        m->filled = 1;
+    }
+    for (l = 0; l < NOISE_LANES; l++) {
+        float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
+        float u = fade(x), v = fade(y), w = fade(z);
+        for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
+        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
+                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
+    }
 }
 
-/* T_shadow from x to a light at distance dist along unit direction w:
-   0 behind an opaque surface, else exp(-tau) marched with shadow_step
-   (march transmittance quadrature, the default) or ratio tracking.
-   T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
-   up to x, the weight of the shadow ray's light, for the roulette. */
-static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, double dist,
-                                    double T_camera, rng *rnd)
+/* fbm(), its octaves NOISE_LANES at a time. Lanes past the last octave
+   compute a value nobody adds. */
+static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32_t seed)
 {
-    const vr_scene *s = ctx->scene;
-    roulette rr;
-    ray r;
-    double xi;
-    r.origin = x;
-    r.dir = w;
-    ctx->stats.shadow_rays++;
-    if (light_blocked(s, x, w, dist)) return v3s(0);
-    rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
-    if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
-    /* SOLUTION BEGIN in_scattering
-       TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
-       towards the light by optical_depth() with shadow_step and one offset
-       xi per ray (0.5 with jitter off); pass &rr on for the roulette.
-       STUB: (void)xi;
-       STUB: return v3s(1); */
-    xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
-    return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
-    /* SOLUTION END */
+    static const double frequency[VR_MAX_OCTAVES + NOISE_LANES] = {  /* 2^k */
+        1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768};
+    double sum = 0, amplitude = 1;
+    uint32_t seeds[NOISE_LANES];
+    float noise[NOISE_LANES];
+    int k, l;
+    for (k = 0; k < octaves; k += NOISE_LANES) {
+        for (l = 0; l < NOISE_LANES; l++) seeds[l] = seed + (uint32_t)(k + l);
+        gradient_noise_lanes(memo, p, frequency + k, seeds, noise);
+        for (l = 0; l < NOISE_LANES && k + l < octaves; l++, amplitude *= 0.5) sum += amplitude * noise[l];
+    }
+    return sum / (2 - 2 * amplitude);  /* sum_{k < octaves} 2^-k = 2 - 2^(1 - octaves) */
 }
+#else
+struct noise_memos { int unused; };  /* the plain noise keeps no memo */
+#endif  /* VR_PLAIN_NOISE */
+
+/* Allocations go through alloc() and alloc_zeroed() (>>errors, Part III),
+   which the tests can make fail. */
+static void *alloc(size_t size);
+static void *alloc_zeroed(size_t n, size_t size);
 
 /* ======================================================================
    >>cache  The light cache (march light_cache RES; docs/performance.md).
@@ -1293,6 +1514,17 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
     return vexp(scale(tau, -1));
 }
 
+/* T_shadow from x in object o to light number light, with the cache: 0 where
+   a surface blocks the light, else the media's transmittance from o's grid. */
+static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
+                                           vr_vec3 w, double dist, rng *rnd)
+{
+    const vr_scene *s = ctx->scene;
+    if (light_blocked(s, x, w, dist)) return v3s(0);
+    return cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x, w,
+                               dist, rnd);
+}
+
 /* Builds the grids of every medium object and light; NULL when out of memory. */
 static struct vr_cache *cache_build(const vr_scene *s, int threads)
 {
@@ -1355,269 +1587,114 @@ fail:
     return NULL;
 }
 
-/* ======================================================================
-   >>integrator  The simple volume integrator (docs/theory.md, "The
-   integrator"): a camera ray gathers, attenuated on the way, the emission
-   and in-scattering of every medium it crosses, then adds the first
-   surface's direct light, or the background, times the transmittance of
-   the whole way.
-   ====================================================================== */
-
-/* Light from point lights scattered at x towards the camera, per unit
-   length (the lecture's sigma_s L_s):
-     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2
-   T_camera is the camera ray's transmittance up to x (for the roulette). */
-static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera,
-                             double T_camera, rng *rnd)
-{
-    const vr_scene *s = m->s;
-    const struct vr_cache *cache = m->ctx->cache;
-    vr_vec3 sum = v3s(0);
-    int i, k, scatters = 0;
-    for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
-    if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
-    /* SOLUTION BEGIN in_scattering
-       TODO (lecture: in-scattering): S(x) = sum over lights of
-       [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
-       with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from shadow_transmittance()
-       (pass it m->ctx, T_camera and rnd; or cached_transmittance() when cache is set),
-       f_p from phase_hg() or phase_isotropic() (g = 0).
-       STUB: (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
-       STUB: (void)phase_hg; (void)phase_isotropic; (void)cached_transmittance; */
-    for (i = 0; i < s->n_lights; i++) {
-        const vr_light *light = &s->lights[i];
-        vr_vec3 to_light = sub(light->position, x);
-        double dist = length(to_light), r;
-        vr_vec3 w_light, L_i, sigma_s_fp = v3s(0);
-        if (dist == 0) continue;  /* no direction to a light exactly here */
-        w_light = scale(to_light, 1.0 / dist);
-        r = max2(dist, LIGHT_MIN_DISTANCE);
-        L_i = scale(light->intensity, 1.0 / (r * r));
-        /* with the cache: the media from the grid of the first medium's
-           object, which covers x, and surfaces exactly */
-        if (cache)
-            L_i = light_blocked(s, x, w_light, dist) ? v3s(0) :
-                  mul(L_i, cache_transmittance(m->ctx, &cache->grid[(m->object[0] - s->objects) * cache->n_lights + i],
-                                               m->object[0], x, w_light, dist, rnd));
-        else
-            L_i = mul(L_i, shadow_transmittance(m->ctx, x, w_light, dist, T_camera, rnd));
-        if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
-        for (k = 0; k < m->n; k++) {
-            const vr_medium *med = &s->media[m->object[k]->medium];
-            double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, w_light));
-            sigma_s_fp = add(sigma_s_fp, scale(med->sigma_s, d[k] * f_p));
-        }
-        sum = add(sum, mul(sigma_s_fp, L_i));
-    }
-    /* SOLUTION END */
-    return sum;
-}
-
-/* Weight of one step of length dz under constant sigma_t:
-     integral_0^dz exp(-sigma_t s) ds = (1 - exp(-sigma_t dz)) / sigma_t
-   the average transmittance over the step times dz. It makes emission
-   exact for a homogeneous medium at any step (in-scattering, whose light
-   varies along the step, converges as the step shrinks), and it never
-   exceeds dz or 1 / sigma_t, so a dense medium cannot overshoot. */
-static double step_weight(double sigma_t, double dz)
-{
-    /* SOLUTION BEGIN emission
-       TODO (docs/theory.md, "The step weight"): the average transmittance
-       over the step times dz, (1 - exp(-sigma_t dz)) / sigma_t, and dz
-       where sigma_t = 0 (expm1 keeps it accurate for small sigma_t dz).
-       STUB: (void)sigma_t; (void)dz;
-       STUB: return 0; */
-    return sigma_t > 0 ? -expm1(-sigma_t * dz) / sigma_t : dz;
-    /* SOLUTION END */
-}
-
-/* The terms of the simple volume integrator for one camera ray, the
-   lecture's "add together", kept apart for the AOV layers (--aov):
-     L = surface + background + emission + scattering */
-typedef struct {
-    vr_vec3 surface;     /* T_view times the first surface's direct light */
-    vr_vec3 background;  /* T_view times the background, for a ray that leaves */
-    vr_vec3 emission;    /* integral T e dz */
-    vr_vec3 scattering;  /* integral T sigma_s L_s dz */
-    vr_vec3 T_view;      /* transmittance of the whole way */
-    vr_vec3 tau;         /* optical depth marched (until roulette stopped the march) */
-    double  steps;       /* camera march steps */
-} ray_terms;
-
-/* The emission of the span's media at a point where their densities are
-   d:  e(x) = sum_k d_k e_k  (radiance added per unit length). */
-static vr_vec3 emission_at(const march *m, const double *d)
-{
-    vr_vec3 e = v3s(0);
-    int k;
-    /* SOLUTION BEGIN emission
-       TODO (lecture: emission): e(x) = sum over the span's media of d_k e_k,
-       with d[k] medium k's density here, m->object[k] its object and
-       m->s->media[m->object[k]->medium].emission its e_k.
-       STUB: (void)m; (void)d; (void)k; */
-    for (k = 0; k < m->n; k++) e = add(e, scale(m->s->media[m->object[k]->medium].emission, d[k]));
-    /* SOLUTION END */
-    return e;
-}
-
-/* The step weight of each channel (step_weight); one for grey media. */
-static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
-{
-    if (grey(sigma_t)) return v3s(step_weight(sigma_t.x, dz));
-    return v3(step_weight(sigma_t.x, dz), step_weight(sigma_t.y, dz), step_weight(sigma_t.z, dz));
-}
-
-/* March a camera ray through the media between t_min and t_max:
-     L = integral T(a, z) [e(z) + S(z)] dz  ~  sum_j T_j [e(z_j) + S(z_j)] w_j
-     T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
-   Returns L; *out receives its emission and scattering parts, the
-   transmittance T_view of the whole segment, the optical depth and steps. */
-static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
-                                rng *rnd, ray_terms *out)
-{
-    const vr_scene *s = ctx->scene;
-    march m;
-    double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
-    vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
-    double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
-    roulette rr = roulette_of(rnd, 1);
-    march_begin(&m, ctx, r, t_min, t_max, s->march.step, xi, 0);
-    while (march_next(&m)) {
-        vr_vec3 x = ray_at(r, m.z);
-        vr_vec3 sigma_t = extinction_at(&m, x, d);
-        vr_vec3 S = in_scattering(&m, d, x, w_camera, max3(T), rnd);
-        vr_vec3 weight = step_weights(sigma_t, m.dz);
-        L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
-        L_s = add(L_s, mul(T, mul(S, weight)));
-        /* SOLUTION BEGIN transmittance
-           TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
-           STUB: (void)0; */
-        T = mul(T, vexp(scale(sigma_t, -m.dz)));
-        /* SOLUTION END */
-        tau = add(tau, scale(sigma_t, m.dz));  /* for the optical depth AOV */
-        if (!survives_roulette(&T, &rr)) {
-            T = v3s(0);  /* nothing behind can be seen */
-            break;
-        }
-    }
-    out->emission = L_e;
-    out->scattering = L_s;
-    out->T_view = T;
-    out->tau = tau;
-    out->steps = (double)m.steps;
-    ctx->stats.camera_steps += (uint64_t)m.steps;
-    return add(L_e, L_s);
-}
-
-/* Lambertian surface lit by the point lights:
-     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow
-   T_camera: the camera ray's transmittance to the surface (for the roulette). */
-static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera, rng *rnd)
-{
-    const vr_scene *s = ctx->scene;
-    const vr_material *mat = &s->materials[s->objects[h->object].material];
-    vr_vec3 sum = v3s(0);
-    int i;
-    for (i = 0; i < s->n_lights; i++) {
-        vr_vec3 to_light = sub(s->lights[i].position, h->point);
-        double dist = length(to_light), cos_theta, r;
-        vr_vec3 w_light;
-        if (dist == 0) continue;
-        w_light = scale(to_light, 1.0 / dist);
-        cos_theta = dot(h->normal, w_light);
-        if (cos_theta <= 0) continue;  /* the light is behind the surface */
-        r = max2(dist, LIGHT_MIN_DISTANCE);
-        sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
-                           shadow_transmittance(ctx, h->point, w_light, dist, T_camera, rnd)));
-    }
-    return scale(mul(mat->albedo, sum), 1.0 / PI);
-}
-
-/* Radiance arriving at the ray's origin from direction -r.dir, and its
-   terms into *t:
-     L = L_media + T_view * (L_surface or background) */
-static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
-{
-    const vr_scene *s = ctx->scene;
-    hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
-    int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
-    vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
-    t->surface = t->background = v3s(0);
-    if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
-    if (on_surface) t->surface = mul(t->T_view, shade_surface(ctx, &h, max3(t->T_view), rnd));
-    else t->background = mul(t->T_view, s->background);
-    return add(L, add(t->surface, t->background));
-}
-
+/* ######################################################################
+   Part III: the framework. Errors, the render loop, the scene parser,
+   image and grid files, and the command line.
+   ###################################################################### */
 
 /* ======================================================================
-   >>camera
+   >>errors  Messages and allocations: every call that fails fills
+   the caller's vr_error through these.
    ====================================================================== */
 
-typedef struct {
-    vr_vec3 eye, forward, right, up;  /* orthonormal frame; right-handed */
-    double  tan_half;                 /* tan(fov / 2) */
-    double  aspect;                   /* width / height */
-    int     width, height;            /* pixels */
-} camera_frame;
+#if defined(__GNUC__)
+#define VR_PRINTF(fmt, args) __attribute__((format(printf, fmt, args)))
+#else
+#define VR_PRINTF(fmt, args)
+#endif
 
-/* right = normalize(cross(forward, up)), up' = cross(right, forward). */
-static camera_frame camera_frame_of(const vr_scene *s)
-{
-    camera_frame c;
-    c.eye = s->camera.eye;
-    c.forward = normalize(sub(s->camera.target, s->camera.eye));
-    c.right = normalize(cross(c.forward, s->camera.up));
-    c.up = cross(c.right, c.forward);
-    c.tan_half = tan(0.5 * s->camera.fov * PI / 180.0);
-    c.width = s->width;
-    c.height = s->height;
-    c.aspect = (double)s->width / s->height;
-    return c;
-}
+/* The value of macro x as a string literal, for a limit in constant text. */
+#define STRINGIFY(x) #x
+#define STRING_OF(x) STRINGIFY(x)
 
-/* The ray through image position (px, py), pixel (0, 0) top-left:
-     dir = forward + (2 px / W - 1) tan(fov/2) (W/H) right + (1 - 2 py / H) tan(fov/2) up' */
-static ray camera_ray(const camera_frame *c, double px, double py)
-{
-    ray r;
-    double sx = (2 * px / c->width - 1) * c->tan_half * c->aspect;
-    double sy = (1 - 2 * py / c->height) * c->tan_half;
-    r.origin = c->eye;
-    r.dir = normalize(add(c->forward, add(scale(c->right, sx), scale(c->up, sy))));
-    return r;
-}
+/* Errors: every call that fails fills the caller's vr_error through these;
+   and allocations, which the tests can make fail. */
 
-/* The mean of spp samples at jittered positions inside pixel (x, y): a box
-   filter. aov (NULL, or VR_AOV_CHANNELS floats) receives the mean of each term. */
-static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
-                            int spp, uint64_t seed, float *aov)
+/* Bytes of one piece of quoted input in a message, "..." and NUL included:
+   a whole name (VR_MAX_NAME characters) fits, and two quotes leave room in
+   vr_error's message for the rest, the hint that says how to fix it. */
+#define QUOTE_SIZE 96
+
+/* Bytes a message shows for input byte c: itself, or 4 for \xNN. */
+static size_t shown_width(unsigned char c) { return c >= 0x20 && c <= 0x7e ? 1 : 4; }
+
+/* Input text as a message shows it: printable ASCII (0x20..0x7e) as it is,
+   any other byte as \xNN, so that a scene or an argument of binary garbage
+   cannot send control bytes or terminal escape sequences to the terminal
+   that shows the message. The result fits in size (>= 4) bytes: text that
+   does not fit is cut and ends in "...", so that a long token cannot crowd
+   the rest out of the message. Writes to buf and returns it. */
+static const char *printable(const char *text, char *buf, size_t size)
 {
-    rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
-    vr_vec3 sum = v3s(0), layer[6];
-    double steps = 0;
-    int i, k;
-    for (k = 0; k < 6; k++) layer[k] = v3s(0);
-    for (i = 0; i < spp; i++) {
-        double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
-        ray_terms t;
-        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
-        layer[0] = add(layer[0], t.surface);
-        layer[1] = add(layer[1], t.background);
-        layer[2] = add(layer[2], t.emission);
-        layer[3] = add(layer[3], t.scattering);
-        layer[4] = add(layer[4], t.T_view);
-        layer[5] = add(layer[5], t.tau);
-        steps += t.steps;
+    static const char hex[] = "0123456789abcdef";
+    const unsigned char *c;
+    size_t n = 0, shown = 0, room;
+    for (c = (const unsigned char *)text; *c; c++) shown += shown_width(*c);
+    room = shown < size ? size - 1 : size - 4;  /* cut: room for "..." */
+    for (c = (const unsigned char *)text; *c && n + shown_width(*c) <= room; c++) {
+        if (shown_width(*c) == 1) {
+            buf[n++] = (char)*c;
+        } else {
+            buf[n++] = '\\';
+            buf[n++] = 'x';
+            buf[n++] = hex[*c >> 4];
+            buf[n++] = hex[*c & 15];
+        }
     }
-    for (k = 0; aov && k < 6; k++) {
-        aov[3 * k] = (float)(layer[k].x / spp);
-        aov[3 * k + 1] = (float)(layer[k].y / spp);
-        aov[3 * k + 2] = (float)(layer[k].z / spp);
+    if (*c) {
+        memcpy(buf + n, "...", 3);
+        n += 3;
     }
-    if (aov) aov[18] = (float)(steps / spp);
-    return scale(sum, 1.0 / spp);
+    buf[n] = '\0';
+    return buf;
 }
+
+/* Fills err (NULL: nothing to fill); the file name is shown printable. The
+   callers quote input text through printable(), so all of it is. */
+static void set_error(vr_error *err, const char *file, int line, const char *fmt, va_list ap)
+{
+    if (!err) return;
+    printable(file ? file : "", err->file, sizeof err->file);
+    err->line = line;
+    vsnprintf(err->message, sizeof err->message, fmt, ap);
+}
+
+/* An error about a whole file, or about no file (file NULL), with no line:
+   fills err, returns status. */
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+    VR_PRINTF(4, 5);
+static vr_status file_error(vr_status status, vr_error *err, const char *file, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    set_error(err, file, 0, fmt, ap);
+    va_end(ap);
+    return status;
+}
+
+/* Every allocation of this file goes through alloc() or alloc_zeroed():
+   malloc and calloc, unless built with VR_TEST_ALLOC (tests/test_volren.c
+   defines it). Then, while alloc_countdown > 0, the allocation that counts
+   it down to 0 fails as malloc would, so that the suite can reach every
+   VR_ERR_NOMEM path. (volren allocates outside its parallel loops only.) */
+#ifdef VR_TEST_ALLOC
+static long alloc_countdown;  /* 0: none fails; n: the n-th allocation from now fails */
+static int alloc_fails(void)
+{
+    if (alloc_countdown <= 0 || --alloc_countdown > 0) return 0;
+    errno = ENOMEM;
+    return 1;
+}
+#else
+#define alloc_fails() 0
+#endif
+static void *alloc(size_t size) { return alloc_fails() ? NULL : malloc(size); }
+static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL : calloc(n, size); }
+
+/* ======================================================================
+   >>render  The parallel render loop: each thread owns a
+   render_context, rows are handed out one at a time.
+   ====================================================================== */
 
 vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_error *err)
 {
