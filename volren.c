@@ -177,14 +177,14 @@ static int ray_box(ray r, vr_vec3 lo, vr_vec3 hi, double *t0, double *t1)
     double t_enter = -INFINITY, t_exit = INFINITY;
     int a;
     for (a = 0; a < 3; a++) {
-        double o = axis(r.origin, a), d = axis(r.dir, a);
+        double origin = axis(r.origin, a), dir = axis(r.dir, a);
         double ta, tb;
-        if (d == 0) {
-            if (o < axis(lo, a) || o > axis(hi, a)) return 0;
+        if (dir == 0) {
+            if (origin < axis(lo, a) || origin > axis(hi, a)) return 0;
             continue;
         }
-        ta = (axis(lo, a) - o) / d;
-        tb = (axis(hi, a) - o) / d;
+        ta = (axis(lo, a) - origin) / dir;
+        tb = (axis(hi, a) - origin) / dir;
         if (ta > tb) { double swap = ta; ta = tb; tb = swap; }
         if (ta > t_enter) t_enter = ta;
         if (tb < t_exit) t_exit = tb;
@@ -209,9 +209,9 @@ static vr_vec3 object_normal(const vr_object *o, vr_vec3 p)
     double best = INFINITY;
     int a;
     if (o->shape == VR_SPHERE) {
-        vr_vec3 d = sub(p, o->center);
-        double len = length(d);
-        return len > 0 ? scale(d, 1.0 / len) : v3(0, 1, 0);  /* radius 0: any */
+        vr_vec3 radial = sub(p, o->center);
+        double len = length(radial);
+        return len > 0 ? scale(radial, 1.0 / len) : v3(0, 1, 0);  /* radius 0: any */
     }
     for (a = 0; a < 3; a++) {
         double to_lo = fabs(axis(p, a) - axis(o->min, a));
@@ -273,10 +273,9 @@ static int nearest_surface(const vr_scene *s, ray r, double t_min, double t_max,
 static double puff_profile(const vr_object *o, vr_vec3 p)
 {
     /* SOLUTION BEGIN heterogeneous
-       TODO (lecture: heterogeneous media, d(x)): the puff profile
-       d = (1 - r^2)^2 for r < 1, else 0, with r = |p| / R for a sphere and
-       r = |p / h| (h = the box's half extents) for a box.
-       The stub's d = 1 leaves the medium homogeneous.
+       TODO (lecture: heterogeneous media, d(x)): the puff above, for a
+       sphere (o->radius) and for a box (o->min, o->max). The stub's d = 1
+       leaves the medium homogeneous.
        STUB: (void)o; (void)p;
        STUB: return 1; */
     double r2;
@@ -352,7 +351,7 @@ static float gradient_noise(vr_vec3 p, double frequency, uint32_t seed)
 {
     uint32_t cell[3];  /* the lattice corner of the point's cell */
     float offset[3];   /* the point's offset from it, in [0, 1) */
-    float c[8], u, v, w;
+    float c[8], fx, fy, fz;  /* the fade weights along x, y, z */
     int a, k;
     for (a = 0; a < 3; a++) {
         double x = noise_wrap(axis(p, a)) * frequency, corner = floor(x);
@@ -363,9 +362,9 @@ static float gradient_noise(vr_vec3 p, double frequency, uint32_t seed)
         uint32_t h = hash_xyz(hash_xy(hash_x(seed, cell[0] + (k & 1)), cell[1] + (k >> 1 & 1)), cell[2] + (k >> 2));
         c[k] = gradient_dot(h, offset[0] - (k & 1), offset[1] - (k >> 1 & 1), offset[2] - (k >> 2));
     }
-    u = fade(offset[0]), v = fade(offset[1]), w = fade(offset[2]);
-    return lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
-                 lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
+    fx = fade(offset[0]), fy = fade(offset[1]), fz = fade(offset[2]);
+    return lerpf(lerpf(lerpf(c[0], c[1], fx), lerpf(c[2], c[3], fx), fy),
+                 lerpf(lerpf(c[4], c[5], fx), lerpf(c[6], c[7], fx), fy), fz);
 }
 
 /* fBm(p) = sum_k 2^-k noise_k(2^k p) / sum_k 2^-k over k < octaves, where
@@ -415,45 +414,53 @@ static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32
 
 /* A rising plume in the object's box, in coordinates u = p / h (h = half
    extents, so u is in [-1, 1]^3, y up) and height t = (u_y + 1) / 2:
-     a column of radius R(t) = 0.15 + 0.6 t around an axis that fBm swirls
-     sideways by up to 0.5 t, with the puff profile (1 - r^2)^2 across it,
-     rising from the floor of the box (t < 0.08 fades in) and thinning to 0
-     at its top (sqrt(1 - t)), times the detail max(0, 1 + amplitude fBm(scale p)). */
-static double plume_profile(render_context *ctx, const vr_density *d, const vr_object *o, vr_vec3 p)
+     a column of radius R(t) = PLUME_RADIUS + PLUME_WIDENING t around an
+     axis that fBm swirls sideways by up to PLUME_SWIRL t, with the puff
+     profile (1 - r^2)^2 across it, rising from the floor of the box (over
+     t < PLUME_RISE it fades in) and thinning to 0 at its top (sqrt(1 - t)),
+     times the detail max(0, 1 + amplitude fBm(scale p)). */
+#define PLUME_RADIUS      0.15  /* the column's radius at the floor, in half extents */
+#define PLUME_WIDENING    0.6   /* what it widens by up to the top */
+#define PLUME_SWIRL       0.5   /* how far the axis swirls sideways at the top, in half extents */
+#define PLUME_SWIRL_SCALE 0.5   /* the swirls' fBm at half the detail's frequency: broader */
+#define PLUME_SWIRL_SEEDS 101   /* the swirls' seeds, seed + 101 and + 202: apart from the detail's */
+#define PLUME_RISE        0.08  /* the height over which it fades in above the floor */
+static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p)
 {
     vr_vec3 half = scale(sub(o->max, o->min), 0.5);
-    vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, d->scale);
-    double t = 0.5 * (u.y + 1), radius = 0.15 + 0.6 * t, r2, across, detail;
-    double swirl_x = 0.5 * t * FBM(ctx, scale(q, 0.5), d->octaves, d->seed + 101);
-    double swirl_z = 0.5 * t * FBM(ctx, scale(q, 0.5), d->octaves, d->seed + 202);
+    vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, density->scale);
+    double t = 0.5 * (u.y + 1), radius = PLUME_RADIUS + PLUME_WIDENING * t, r2, across, detail;
+    double swirl_x = PLUME_SWIRL * t * FBM(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
+                                           density->seed + PLUME_SWIRL_SEEDS);
+    double swirl_z = PLUME_SWIRL * t * FBM(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
+                                           density->seed + 2 * PLUME_SWIRL_SEEDS);
     if (t <= 0 || t >= 1) return 0;
     r2 = ((u.x - swirl_x) * (u.x - swirl_x) + (u.z - swirl_z) * (u.z - swirl_z)) / (radius * radius);
     if (r2 >= 1) return 0;
     across = (1 - r2) * (1 - r2);
-    detail = 1 + d->amplitude * FBM(ctx, q, d->octaves, d->seed);
-    return detail <= 0 ? 0 : across * fmin(1, t / 0.08) * sqrt(1 - t) * detail;
+    detail = 1 + density->amplitude * FBM(ctx, q, density->octaves, density->seed);
+    return detail <= 0 ? 0 : across * fmin(1, t / PLUME_RISE) * sqrt(1 - t) * detail;
 }
 
 /* A voxel grid spans the object's bounding box; its values sit at the voxel
    centres and are interpolated trilinearly between them, clamped to the
    edge voxels near the box's faces (Mitsuba 3's grid volume does the same;
    the file's own bounding box is ignored, as Mitsuba does by default). */
-static double grid_lookup(const vr_density *d, const vr_object *o, vr_vec3 x)
+static double grid_lookup(const vr_density *density, const vr_object *o, vr_vec3 x)
 {
     /* SOLUTION BEGIN heterogeneous
-       TODO (lecture: heterogeneous media, voxel grids): trilinear
-       interpolation of the voxel values d->grid (x fastest, d->grid_size[]
-       voxels per axis), which sit at the voxel centres of the object's box
-       o->min..o->max; clamp to the edge voxels near the faces.
-       STUB: (void)d; (void)o; (void)x; (void)lerp;
+       TODO (lecture: heterogeneous media, voxel grids): the lookup above,
+       of the voxels density->grid (x fastest, density->grid_size[] of them
+       along each axis) over the box o->min..o->max.
+       STUB: (void)density; (void)o; (void)x; (void)lerp;
        STUB: return 1; */
-    const float *v = d->grid;
-    size_t nx = (size_t)d->grid_size[0], nxy = nx * (size_t)d->grid_size[1];
+    const float *v = density->grid;
+    size_t nx = (size_t)density->grid_size[0], nxy = nx * (size_t)density->grid_size[1];
     size_t i0[3], i1[3];
     double f[3];
     int a;
     for (a = 0; a < 3; a++) {
-        int n = d->grid_size[a];
+        int n = density->grid_size[a];
         double g = (axis(x, a) - axis(o->min, a)) / (axis(o->max, a) - axis(o->min, a)) * n - 0.5;
         g = g < 0 ? 0 : g > n - 1 ? n - 1 : g;  /* the edge voxels reach to the faces */
         i0[a] = (size_t)g;
@@ -482,26 +489,26 @@ static double grid_lookup(const vr_density *d, const vr_object *o, vr_vec3 x)
 #define FADE_DEPTH 0.4  /* how far fade on lowers the fBm at the boundary */
 static double density_at(render_context *ctx, const vr_medium *m, const vr_object *o, vr_vec3 x)
 {
-    const vr_density *d = &m->density;
+    const vr_density *density = &m->density;
     vr_vec3 p = sub(x, o->center);
     double value;
     if (ctx) ctx->stats.density_lookups++;
-    switch (d->kind) {
+    switch (density->kind) {
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        value = FBM(ctx, scale(p, d->scale), d->octaves, d->seed);
-        if (d->fade) {
+        value = FBM(ctx, scale(p, density->scale), density->octaves, density->seed);
+        if (density->fade) {
             double f = puff_profile(o, p);
-            value = (1 + d->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
+            value = (1 + density->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
         } else {
-            value = 1 + d->amplitude * value;
+            value = 1 + density->amplitude * value;
         }
         return value < 0 ? 0 : value;  /* a density cannot be negative */
     case VR_DENSITY_PLUME:
-        return plume_profile(ctx, d, o, p);
+        return plume_profile(ctx, density, o, p);
     case VR_DENSITY_GRID:
-        return d->scale * grid_lookup(d, o, x);
+        return density->scale * grid_lookup(density, o, x);
     default:
         return 1;
     }
@@ -517,7 +524,7 @@ static double density_at(render_context *ctx, const vr_medium *m, const vr_objec
 static double phase_isotropic(void)
 {
     /* SOLUTION BEGIN phase
-       TODO (lecture: phase functions): isotropic, f_p = 1 / (4 pi).
+       TODO (lecture: phase functions): the isotropic f_p above.
        STUB: return 0; */
     return 1.0 / (4.0 * PI);
     /* SOLUTION END */
@@ -531,8 +538,8 @@ static double phase_isotropic(void)
 static double phase_hg(double g, double cos_theta)
 {
     /* SOLUTION BEGIN phase
-       TODO (lecture: Henyey-Greenstein), with cos_theta = dot(w_camera, w_light):
-       f_p = (1 - g^2) / (4 pi (1 + g^2 + 2 g cos_theta)^(3/2)).
+       TODO (lecture: Henyey-Greenstein): f_p above, of the cos_theta that
+       the caller computes as dot(w_camera, w_light).
        STUB: (void)g; (void)cos_theta;
        STUB: return 0; */
     double denom = 1 + g * g + 2 * g * cos_theta;
@@ -707,22 +714,22 @@ static vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
    for shadow rays (>>ratio), the light cache for T_shadow (>>cache), and
    the fast noise (>>lanes, FBM above). */
 /* Russian roulette for a march (NULL: none). The light a march finds
-   reaches the camera times w T: T its own transmittance so far, w the
-   transmittance in front of it, 1 for a camera ray and the camera ray's T
-   at the step for a shadow ray, so a shadow ray from deep in a medium
-   plays early: its light counts little (path throughput roulette). */
+   reaches the camera times T_camera T: T its own transmittance so far,
+   T_camera the transmittance in front of it, 1 for a camera ray and the
+   camera ray's T at the step for a shadow ray, so a shadow ray from deep
+   in a medium plays early: its light counts little (path throughput roulette). */
 typedef struct {
     rng   *rnd;
-    double w;         /* in (0, 1] */
-    double tau_free;  /* log(w / RR_THRESHOLD): below this optical depth, no roulette */
+    double T_camera;  /* in (0, 1] */
+    double tau_free;  /* log(T_camera / RR_THRESHOLD): below this optical depth, no roulette */
 } roulette;
 
-static roulette roulette_of(rng *rnd, double weight);
+static roulette roulette_of(rng *rnd, double T_camera);
 static int survives_roulette(vr_vec3 *T, const roulette *rr);
 static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr);
 static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t_max, const roulette *rr);
 static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
-                                           vr_vec3 w, double dist, rng *rnd);
+                                           vr_vec3 w_light, double dist, rng *rnd);
 
 /* Optical depth tau = integral_{t_min}^{t_max} sigma_t(s) ds along r, ray
    marched with step dt and offset xi; T = exp(-tau) (Beer-Lambert).
@@ -753,21 +760,21 @@ static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_
 }
 
 /* 1 when an opaque surface lies between x and a light at distance dist
-   along unit direction w. */
-static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w, double dist)
+   along unit direction w_light. */
+static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w_light, double dist)
 {
     ray r;
     r.origin = x;
-    r.dir = w;
+    r.dir = w_light;
     return nearest_surface(s, r, hit_epsilon(x), dist, NULL);
 }
 
-/* T_shadow from x to a light at distance dist along unit direction w:
+/* T_shadow from x to a light at distance dist along unit direction w_light:
    0 behind an opaque surface, else exp(-tau) marched with shadow_step
    (march transmittance quadrature, the default) or ratio tracking.
    T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
    up to x, the weight of the shadow ray's light, for the roulette. */
-static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, double dist,
+static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist,
                                     double T_camera, rng *rnd)
 {
     const vr_scene *s = ctx->scene;
@@ -775,15 +782,15 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, d
     ray r;
     double xi;
     r.origin = x;
-    r.dir = w;
+    r.dir = w_light;
     ctx->stats.shadow_rays++;
-    if (light_blocked(s, x, w, dist)) return v3s(0);
+    if (light_blocked(s, x, w_light, dist)) return v3s(0);
     rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
     if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
-       TODO (lecture: shadow rays): T_shadow = exp(-tau), tau marched from x
-       towards the light by optical_depth() with shadow_step and one offset
-       xi per ray (0.5 with jitter off); pass &rr on for the roulette.
+       TODO (lecture: shadow rays): the marched T_shadow above, by
+       optical_depth() with one offset xi per ray (0.5 with jitter off);
+       pass &rr on for the roulette.
        STUB: (void)xi;
        STUB: return v3s(1); */
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
@@ -792,14 +799,14 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w, d
 }
 
 /* T_shadow from x, in the march's current span, to light number light at
-   distance dist along w: the shadow ray marched (shadow_transmittance), or
+   distance dist along w_light: the shadow ray marched (shadow_transmittance), or
    with the light cache (beyond the lecture, >>cache) read from the grid of
    the span's first medium object, which covers x. */
-static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3 w, double dist,
+static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3 w_light, double dist,
                                    double T_camera, rng *rnd)
 {
-    if (m->ctx->cache) return cached_shadow_transmittance(m->ctx, m->object[0], light, x, w, dist, rnd);
-    return shadow_transmittance(m->ctx, x, w, dist, T_camera, rnd);
+    if (m->ctx->cache) return cached_shadow_transmittance(m->ctx, m->object[0], light, x, w_light, dist, rnd);
+    return shadow_transmittance(m->ctx, x, w_light, dist, T_camera, rnd);
 }
 
 /* ======================================================================
@@ -823,8 +830,7 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
     for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
     if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
     /* SOLUTION BEGIN in_scattering
-       TODO (lecture: in-scattering): S(x) = sum over lights of
-       [sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))] I / r^2 T_shadow(x, light),
+       TODO (lecture: in-scattering): S(x) above, summed over the lights,
        with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from light_transmittance()
        (pass it m, the light's index, T_camera and rnd), f_p from phase_hg() or
        phase_isotropic() (g = 0).
@@ -861,8 +867,7 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
 static double step_weight(double sigma_t, double dz)
 {
     /* SOLUTION BEGIN emission
-       TODO (docs/theory.md, "The step weight"): the average transmittance
-       over the step times dz, (1 - exp(-sigma_t dz)) / sigma_t, and dz
+       TODO (docs/theory.md, "The step weight"): the weight above, and dz
        where sigma_t = 0 (expm1 keeps it accurate for small sigma_t dz).
        STUB: (void)sigma_t; (void)dz;
        STUB: return 0; */
@@ -874,11 +879,11 @@ static double step_weight(double sigma_t, double dz)
    lecture's "add together", kept apart for the AOV layers (--aov):
      L = surface + background + emission + scattering */
 typedef struct {
-    vr_vec3 surface;     /* T_view times the first surface's direct light */
-    vr_vec3 background;  /* T_view times the background, for a ray that leaves */
+    vr_vec3 surface;     /* T_camera times the first surface's direct light */
+    vr_vec3 background;  /* T_camera times the background, for a ray that leaves */
     vr_vec3 emission;    /* integral T e dz */
     vr_vec3 scattering;  /* integral T sigma_s L_s dz */
-    vr_vec3 T_view;      /* transmittance of the whole way */
+    vr_vec3 T_camera;    /* the camera ray's transmittance, of the whole way */
     vr_vec3 tau;         /* optical depth marched (until roulette stopped the march) */
     double  steps;       /* camera march steps */
 } ray_terms;
@@ -890,9 +895,8 @@ static vr_vec3 emission_at(const march *m, const double *d)
     vr_vec3 e = v3s(0);
     int k;
     /* SOLUTION BEGIN emission
-       TODO (lecture: emission): e(x) = sum over the span's media of d_k e_k,
-       with d[k] medium k's density here, m->object[k] its object and
-       m->s->media[m->object[k]->medium].emission its e_k.
+       TODO (lecture: emission): e(x) above, with d[k] medium k's density
+       here and m->s->media[m->object[k]->medium].emission its e_k.
        STUB: (void)m; (void)d; (void)k; */
     for (k = 0; k < m->n; k++) e = add(e, scale(m->s->media[m->object[k]->medium].emission, d[k]));
     /* SOLUTION END */
@@ -910,7 +914,7 @@ static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
      L = integral T(a, z) [e(z) + S(z)] dz  ~  sum_j T_j [e(z_j) + S(z_j)] w_j
      T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
    Returns L; *out receives its emission and scattering parts, the
-   transmittance T_view of the whole segment, the optical depth and steps. */
+   transmittance T_camera of the whole segment, the optical depth and steps. */
 static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
                                 rng *rnd, ray_terms *out)
 {
@@ -929,7 +933,7 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
         L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
         L_s = add(L_s, mul(T, mul(S, weight)));
         /* SOLUTION BEGIN transmittance
-           TODO (lecture: incremental transmittance): T_{j+1} = T_j exp(-sigma_t(z_j) dz_j).
+           TODO (lecture: incremental transmittance): T_{j+1} above, over this step.
            STUB: (void)0; */
         T = mul(T, vexp(scale(sigma_t, -m.dz)));
         /* SOLUTION END */
@@ -941,7 +945,7 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
     }
     out->emission = L_e;
     out->scattering = L_s;
-    out->T_view = T;
+    out->T_camera = T;
     out->tau = tau;
     out->steps = (double)m.steps;
     ctx->stats.camera_steps += (uint64_t)m.steps;
@@ -974,7 +978,7 @@ static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera,
 
 /* Radiance arriving at the ray's origin from direction -r.dir, and its
    terms into *t:
-     L = L_media + T_view * (L_surface or background) */
+     L = L_media + T_camera * (L_surface or background) */
 static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
 {
     const vr_scene *s = ctx->scene;
@@ -982,9 +986,9 @@ static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t
     int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
     vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
-    if (max3(t->T_view) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
-    if (on_surface) t->surface = mul(t->T_view, shade_surface(ctx, &h, max3(t->T_view), rnd));
-    else t->background = mul(t->T_view, s->background);
+    if (max3(t->T_camera) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
+    if (on_surface) t->surface = mul(t->T_camera, shade_surface(ctx, &h, max3(t->T_camera), rnd));
+    else t->background = mul(t->T_camera, s->background);
     return add(L, add(t->surface, t->background));
 }
 
@@ -1045,7 +1049,7 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
         layer[1] = add(layer[1], t.background);
         layer[2] = add(layer[2], t.emission);
         layer[3] = add(layer[3], t.scattering);
-        layer[4] = add(layer[4], t.T_view);
+        layer[4] = add(layer[4], t.T_camera);
         layer[5] = add(layer[5], t.tau);
         steps += t.steps;
     }
@@ -1069,27 +1073,27 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
    goes on counts for more, so the expected value is unchanged.
    ====================================================================== */
 
-/* Russian roulette starts once a march's weight in the pixel, w max(T),
+/* Russian roulette starts once a march's weight in the pixel, T_camera max(T),
    falls below this: the light still to come is at most 1% of what it would
    be unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
 #define RR_THRESHOLD 0.01
 
-static roulette roulette_of(rng *rnd, double w)
+static roulette roulette_of(rng *rnd, double T_camera)
 {
     roulette rr;
     rr.rnd = rnd;
-    rr.w = w;
-    rr.tau_free = log(w / RR_THRESHOLD);
+    rr.T_camera = T_camera;
+    rr.tau_free = log(T_camera / RR_THRESHOLD);
     return rr;
 }
 
-/* Below w max(T) = RR_THRESHOLD the march goes on with probability
-   q = w max(T) / RR_THRESHOLD, with T divided by q, else it stops (returns
+/* Below T_camera max(T) = RR_THRESHOLD the march goes on with probability
+   q = T_camera max(T) / RR_THRESHOLD, with T divided by q, else it stops (returns
    0). E[result] = q (T / q) = T, so the march's expected value, and with it
    the quadrature, is unchanged. */
 static int survives_roulette(vr_vec3 *T, const roulette *rr)
 {
-    double weight = rr->w * max3(*T), q;
+    double weight = rr->T_camera * max3(*T), q;
     if (weight >= RR_THRESHOLD) return 1;  /* q >= 1: no division at every step */
     q = weight / RR_THRESHOLD;
     /* a q below DBL_MIN survives only if xi = 0, and then 1 / q would
@@ -1104,7 +1108,7 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
 {
     double least = min3(*tau), q;
     if (least <= rr->tau_free) return 1;  /* q >= 1, without an exp per step */
-    q = exp(rr->tau_free - least);        /* w exp(-least) / RR_THRESHOLD */
+    q = exp(rr->tau_free - least);        /* T_camera exp(-least) / RR_THRESHOLD */
     if (rng_uniform(rr->rnd) >= q) return 0;
     *tau = add(*tau, v3s(rr->tau_free - least));  /* + log q */
     return 1;
@@ -1121,18 +1125,18 @@ static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
    offset's in [-1, 1], so |noise| <= 2, and so is |fBm| (weights sum to 1):
    noise and plume d <= 1 + 2 amplitude. A grid is bounded by its largest
    voxel. */
-static double density_bound(const vr_density *d)
+static double density_bound(const vr_density *density)
 {
     double bound = 0;
     size_t i, n;
-    switch (d->kind) {
+    switch (density->kind) {
     case VR_DENSITY_NOISE:
     case VR_DENSITY_PLUME:
-        return 1 + 2 * d->amplitude;
+        return 1 + 2 * density->amplitude;
     case VR_DENSITY_GRID:
-        n = (size_t)d->grid_size[0] * (size_t)d->grid_size[1] * (size_t)d->grid_size[2];
-        for (i = 0; i < n; i++) bound = fmax(bound, d->grid[i]);
-        return d->scale * bound;
+        n = (size_t)density->grid_size[0] * (size_t)density->grid_size[1] * (size_t)density->grid_size[2];
+        for (i = 0; i < n; i++) bound = fmax(bound, density->grid[i]);
+        return density->scale * bound;
     default:
         return 1;  /* constant and puff */
     }
@@ -1215,8 +1219,8 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
 
 /* A memo of the corner hashes of the cells the last lookup fell in, one
    per thread and per group of seeds. A march's next step is most often in
-   the same cells of every lane (the smoke benchmark's camera rays: 3 steps
-   in 5), and then the 14 hashes a lane are not needed. It changes nothing
+   the same cells of every lane, and then the 14 hashes a lane are not
+   needed. It changes nothing
    but the time: noise_memo_should_not_change_the_noise. */
 typedef struct {
     int      filled;                          /* 0 until the first lookup */
@@ -1261,10 +1265,10 @@ static void gradient_noise_lanes(struct noise_memos *memo, vr_vec3 p, const doub
     }
     for (l = 0; l < NOISE_LANES; l++) {
         float x = offset[0][l], y = offset[1][l], z = offset[2][l], c[8];
-        float u = fade(x), v = fade(y), w = fade(z);
+        float fx = fade(x), fy = fade(y), fz = fade(z);
         for (k = 0; k < 8; k++) c[k] = gradient_dot(m->hash[k][l], x - (k & 1), y - (k >> 1 & 1), z - (k >> 2));
-        out[l] = lerpf(lerpf(lerpf(c[0], c[1], u), lerpf(c[2], c[3], u), v),
-                       lerpf(lerpf(c[4], c[5], u), lerpf(c[6], c[7], u), v), w);
+        out[l] = lerpf(lerpf(lerpf(c[0], c[1], fx), lerpf(c[2], c[3], fx), fy),
+                       lerpf(lerpf(c[4], c[5], fx), lerpf(c[6], c[7], fx), fy), fz);
     }
 }
 
@@ -1317,9 +1321,10 @@ static void *alloc_zeroed(size_t n, size_t size);
 /* A cell is marched where the transmittance exp(-tau) it interpolates at
    its centre misses the marched one by more than this, a fraction of the
    light unshadowed; or where the medium's boundary crosses it with a kink
-   in tau that could cost as much (kinked). 0.003 keeps the image of a
-   dense lit ball within 1% of marched shadows, and the cache of the smoke
-   benchmark 4.6 times faster than marching (docs/performance.md). */
+   in tau that could cost as much (kinked). At 0.003 a dense lit ball's
+   image stays within 1% of marched shadows
+   (light_cache_should_match_exact_shadows_at_a_dense_lit_boundary), with
+   a few cells marched where a noise is finer than a cell. */
 #define CACHE_TOLERANCE 0.003
 
 typedef struct {
@@ -1386,7 +1391,7 @@ static vr_vec3 node_tau(render_context *ctx, const vr_object *o, vr_vec3 x, vr_v
 /* Camera steps lie inside the object, and a step reads the 8 nodes of its
    cell, all within one cell diagonal of it: no step reads a node farther
    than the sphere's radius plus a diagonal from its centre, so those are
-   not marched (in the smoke benchmark, 40% of them). INFINITY for a box,
+   not marched: the corners of a sphere's box. INFINITY for a box,
    which needs them all. */
 static double node_reach(const vr_object *o, int res)
 {
@@ -1487,12 +1492,12 @@ static int cached_transmittance(const cache_grid *g, vr_vec3 x, vr_vec3 *T)
 }
 
 /* The media's transmittance from x (in object o, whose grid g is) to the
-   light at distance dist along w. Where x's cell holds tau, that is the
+   light at distance dist along w_light. Where x's cell holds tau, that is the
    lookup; in a marked cell the shadow ray is marched from x, as without the
    cache, but only until a step ends in a cell of o that holds tau: the
    grid's tau there is the rest of the way. */
 static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, const vr_object *o, vr_vec3 x,
-                                   vr_vec3 w, double dist, rng *rnd)
+                                   vr_vec3 w_light, double dist, rng *rnd)
 {
     march m;
     ray r;
@@ -1500,7 +1505,7 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
     if (cached_transmittance(g, x, &T)) return T;
     ctx->stats.shadow_rays++;
     r.origin = x;
-    r.dir = w;
+    r.dir = w_light;
     march_begin(&m, ctx, r, 0, dist, ctx->scene->march.shadow_step, ctx->scene->march.jitter ? rng_uniform(rnd) : 0.5, 1);
     while (march_next(&m)) {
         vr_vec3 end = ray_at(r, m.z + (1 - m.xi) * m.dz);  /* where the step ends */
@@ -1517,11 +1522,11 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
 /* T_shadow from x in object o to light number light, with the cache: 0 where
    a surface blocks the light, else the media's transmittance from o's grid. */
 static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
-                                           vr_vec3 w, double dist, rng *rnd)
+                                           vr_vec3 w_light, double dist, rng *rnd)
 {
     const vr_scene *s = ctx->scene;
-    if (light_blocked(s, x, w, dist)) return v3s(0);
-    return cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x, w,
+    if (light_blocked(s, x, w_light, dist)) return v3s(0);
+    return cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x, w_light,
                                dist, rnd);
 }
 
@@ -2030,8 +2035,8 @@ static vr_status parse_camera(parser *p, vr_scene *s, char **tok, int ntok)
         return fail(p, "'camera' needs 'eye X Y Z' and 'target X Y Z'");
     cam.eye = vec_of(&v[0]);
     cam.target = vec_of(&v[1]);
-    cam.up = v[2].seen ? vec_of(&v[2]) : v3(0, 1, 0);
-    cam.fov = v[3].seen ? v[3].num[0] : 45;
+    cam.up = v[2].seen ? vec_of(&v[2]) : v3(0, VR_DEFAULT_UP_Y, 0);
+    cam.fov = v[3].seen ? v[3].num[0] : VR_DEFAULT_FOV;
     if (!(length(sub(cam.target, cam.eye)) > 0))
         return fail(p, "camera 'eye' and 'target' are the same point; the camera must look somewhere");
     if (!(length(cam.up) > 0) ||
@@ -2155,15 +2160,16 @@ static vr_status parse_medium(parser *p, vr_scene *s, char **tok, int ntok)
     m.sigma_a = vec_of(&v[M_SIGMA_A]);
     m.sigma_s = vec_of(&v[M_SIGMA_S]);
     m.emission = v[M_EMISSION].seen ? vec_of(&v[M_EMISSION]) : v3s(0);
-    m.g = v[M_G].seen ? v[M_G].num[0] : 0;
+    m.g = v[M_G].seen ? v[M_G].num[0] : VR_DEFAULT_G;
     if (negative(m.sigma_a) || negative(m.sigma_s) || negative(m.emission))
         return fail(p, "medium '%s': sigma_a, sigma_s and emission must not be negative", m.name);
     if (!(fabs(m.g) < 1))
         return fail(p, "medium '%s': g = %g, but Henyey-Greenstein needs -1 < g < 1", m.name, m.g);
     d->kind = VR_DENSITY_CONSTANT;
-    d->scale = 1;
-    d->octaves = 4;
-    d->amplitude = 1;
+    d->scale = VR_DEFAULT_SCALE;
+    d->octaves = VR_DEFAULT_OCTAVES;
+    d->amplitude = VR_DEFAULT_AMPLITUDE;
+    d->seed = VR_DEFAULT_SEED;
     if (v[M_DENSITY].seen) {
         const char *kind = v[M_DENSITY].word;
         if (strcmp(kind, "noise") == 0) d->kind = VR_DENSITY_NOISE;

@@ -177,6 +177,13 @@ typedef struct {
 #define VR_DEFAULT_SPP          16
 #define VR_DEFAULT_STEP         0.05
 #define VR_DEFAULT_SHADOW_STEP  0.1
+#define VR_DEFAULT_FOV          45        /* camera: vertical field of view, degrees */
+#define VR_DEFAULT_UP_Y         1         /* camera: up is (0, VR_DEFAULT_UP_Y, 0) */
+#define VR_DEFAULT_G            0         /* medium: isotropic */
+#define VR_DEFAULT_SCALE        1         /* density noise and plume: cells per scene unit */
+#define VR_DEFAULT_OCTAVES      4         /* density noise and plume */
+#define VR_DEFAULT_AMPLITUDE    1         /* density noise and plume */
+#define VR_DEFAULT_SEED         0         /* density noise and plume */
 
 typedef struct {
     int width, height;     /* pixels */

@@ -319,7 +319,7 @@ static void emission_absorption_should_match_closed_form(void **state)
             s->march.step = steps[i];
             L = march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
             assert_rgb_near(L, expected, 1e-12);
-            assert_rgb_near(T.T_view, v3(exp(-1.6), 1, exp(-4)), 1e-12);
+            assert_rgb_near(T.T_camera, v3(exp(-1.6), 1, exp(-4)), 1e-12);
             assert_rgb_near(T.emission, expected, 1e-12);  /* no light: all of it emission */
             assert_rgb_near(T.tau, v3(1.6, 0, 4), 1e-12);
         }
@@ -340,8 +340,8 @@ static void camera_inside_an_emitting_medium_should_see_its_closed_form(void **s
 
 /* Single scattering in a sphere (radius 1, centre 0) of density d, lit by
    a point light outside it, along a camera ray from (-4, 0.3, 0) along +x:
-     L = integral_{t0}^{t1} T_view(t) d(x) sigma_s f_p I T_shadow(x) / r(x)^2 dt
-     T_view(t) = exp(-sigma_t integral_{t0}^{t} d),  T_shadow(x) = exp(-sigma_t integral_x^exit d)
+     L = integral_{t0}^{t1} T_camera(t) d(x) sigma_s f_p I T_shadow(x) / r(x)^2 dt
+     T_camera(t) = exp(-sigma_t integral_{t0}^{t} d),  T_shadow(x) = exp(-sigma_t integral_x^exit d)
    with d = 1 (homogeneous) or the puff (1 - |x|^2)^2. Reference: Simpson's
    rule, the shadow ray's optical depth by a nested Simpson rule. */
 static double reference_density(int puff, vr_vec3 x)
@@ -488,8 +488,8 @@ static void jitter_off_should_use_the_midpoint(void **state)
     s->march.step = 0.3;
     march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &a, &T1);
     march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &b, &T2);
-    assert_true(T1.T_view.x == T2.T_view.x);  /* no random numbers involved */
-    assert_near(T1.T_view.x, exp(-puff_tau(s, 0.3, 0.5)), 1e-14);
+    assert_true(T1.T_camera.x == T2.T_camera.x);  /* no random numbers involved */
+    assert_near(T1.T_camera.x, exp(-puff_tau(s, 0.3, 0.5)), 1e-14);
     vr_scene_free(s);
 }
 
