@@ -6,7 +6,7 @@ STD      = -std=c99 -pedantic
 WARN     = -Wall -Wextra -Wshadow -Wstrict-prototypes -Wmissing-prototypes \
            -Wpointer-arith -Wcast-align -Wwrite-strings -Wundef -Wvla
 # Portable by default: the binary runs on any CPU of its architecture, and
-# the noise's SIMD loop picks AVX2 at run time where the CPU has it
+# the noise's SIMD loop picks AVX2 or AVX-512 at run time where the CPU has it
 # (VR_SIMD_CLONES in volren.c). `make NATIVE=1` tunes for this CPU alone;
 # that binary may not start on another machine, nor under valgrind.
 # -ffp-contract=off: no fused multiply-add, so every CPU and compiler

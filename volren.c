@@ -628,6 +628,7 @@ typedef struct {
     double           a, end;                  /* its ends (ray parameter) */
     int              n;                       /* media in it */
     const vr_object *object[VR_MAX_OBJECTS];  /* their objects, in scene order */
+    const vr_medium *medium[VR_MAX_OBJECTS];  /* and the media these hold */
     int              homogeneous;             /* 1 when all of them are constant */
     double           step;                    /* dt, widened where the span needs it */
     long             j, n_steps;              /* the next step and the span's count */
@@ -667,7 +668,8 @@ static int march_span(march *m)
         for (k = 0; k < c->n; k++)
             if (c->t0[k] <= t && t <= c->t1[k]) {
                 const vr_object *o = &m->s->objects[c->object[k]];
-                m->object[m->n++] = o;
+                m->object[m->n] = o;
+                m->medium[m->n++] = &m->s->media[o->medium];
                 m->homogeneous &= m->s->media[o->medium].density.kind == VR_DENSITY_CONSTANT;
             }
         if (m->n == 0) continue;
@@ -695,12 +697,12 @@ static inline int march_next(march *m)
 
 /* Sum of the extinction coefficients d(x) (sigma_a + sigma_s) of the
    span's media at x, and (optional) each one's density into d. */
-static vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
+static inline vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
 {
     vr_vec3 sigma_t = v3s(0);
     int k;
     for (k = 0; k < m->n; k++) {
-        const vr_medium *med = &m->s->media[m->object[k]->medium];
+        const vr_medium *med = m->medium[k];
         double d_k = density_at(m->ctx, med, m->object[k], x);
         sigma_t = add(sigma_t, scale(add(med->sigma_a, med->sigma_s), d_k));
         if (d) d[k] = d_k;
@@ -1199,16 +1201,18 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
    same order, so the values are the same bit for bit.
    ====================================================================== */
 #ifndef VR_PLAIN_NOISE  /* the whole section */
-/* The noise's lane loops (gradient_noise_lanes) are compiled twice, for
-   any x86-64 CPU and for one with AVX2 (x86-64-v3), and the program picks
-   one for the CPU it runs on when it starts (GCC's and clang's
-   target_clones, which needs an ELF system's ifunc). So the portable
-   build runs the noise near the speed of a -march=native one, and the
-   Makefile's -ffp-contract=off keeps both versions' floats the same, bit
-   for bit. Elsewhere (aarch64, macOS) there is one version. */
+/* The noise's lane loops (gradient_noise_lanes) are compiled three times,
+   for any x86-64 CPU, for one with AVX2 (x86-64-v3) and for one with
+   AVX-512 (x86-64-v4), and the program picks one for the CPU it runs on
+   when it starts (GCC's and clang's target_clones, which needs an ELF
+   system's ifunc). So the portable build runs the noise at the speed of a
+   -march=native one, and the Makefile's -ffp-contract=off keeps every
+   version's floats the same, bit for bit. valgrind, which decodes no
+   AVX-512, reports a CPU without it, and so gets the AVX2 version.
+   Elsewhere (aarch64, macOS) there is one version. */
 #if defined(__x86_64__) && defined(__ELF__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
-#define VR_SIMD_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#define VR_SIMD_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #endif
 #endif
 #ifndef VR_SIMD_CLONES

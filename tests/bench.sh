@@ -36,7 +36,7 @@ done
 echo
 echo "## The portable build against -march=native (noise smoke, brute force, 2 threads)"
 echo
-echo "The default build runs on any x86-64 CPU and picks the noise's AVX2 version"
+echo "The default build runs on any x86-64 CPU and picks the noise's AVX2 or AVX-512 version"
 echo "at run time; \`make NATIVE=1\` compiles all of volren for this CPU alone."
 echo
 echo "| build | seconds | same image |"
