@@ -22,7 +22,7 @@
      >>cache       the light cache: the media's optical depth on a grid
    Part III, the framework.
      >>errors      messages and allocations
-     >>render      the parallel render loop
+     >>render      a pixel's samples, the parallel render loop
      >>parser      scene text to vr_scene, with FILE:LINE errors
      >>output      PNG and EXR, written atomically (and >>grid files, .vol)
      >>cli         the command line: render, diff, bake */
@@ -1033,37 +1033,6 @@ static ray camera_ray(const camera_frame *c, double px, double py)
     return r;
 }
 
-/* The mean of spp samples at jittered positions inside pixel (x, y): a box
-   filter. aov (NULL, or VR_AOV_CHANNELS floats) receives the mean of each term. */
-static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
-                            int spp, uint64_t seed, float *aov)
-{
-    rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
-    vr_vec3 sum = v3s(0), layer[6];
-    double steps = 0;
-    int i, k;
-    for (k = 0; k < 6; k++) layer[k] = v3s(0);
-    for (i = 0; i < spp; i++) {
-        double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
-        ray_terms t;
-        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
-        layer[0] = add(layer[0], t.surface);
-        layer[1] = add(layer[1], t.background);
-        layer[2] = add(layer[2], t.emission);
-        layer[3] = add(layer[3], t.scattering);
-        layer[4] = add(layer[4], t.T_camera);
-        layer[5] = add(layer[5], t.tau);
-        steps += t.steps;
-    }
-    for (k = 0; aov && k < 6; k++) {
-        aov[3 * k] = (float)(layer[k].x / spp);
-        aov[3 * k + 1] = (float)(layer[k].y / spp);
-        aov[3 * k + 2] = (float)(layer[k].z / spp);
-    }
-    if (aov) aov[18] = (float)(steps / spp);
-    return scale(sum, 1.0 / spp);
-}
-
 /* ######################################################################
    Part II: beyond the lecture. Each piece is optional, hooks into Part I
    at one named place, and is tested against what it stands in for.
@@ -1704,6 +1673,37 @@ static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL :
    >>render  The parallel render loop: each thread owns a
    render_context, rows are handed out one at a time.
    ====================================================================== */
+
+/* The mean of spp samples at jittered positions inside pixel (x, y): a box
+   filter. aov (NULL, or VR_AOV_CHANNELS floats) receives the mean of each term. */
+static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
+                            int spp, uint64_t seed, float *aov)
+{
+    rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
+    vr_vec3 sum = v3s(0), layer[6];
+    double steps = 0;
+    int i, k;
+    for (k = 0; k < 6; k++) layer[k] = v3s(0);
+    for (i = 0; i < spp; i++) {
+        double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
+        ray_terms t;
+        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
+        layer[0] = add(layer[0], t.surface);
+        layer[1] = add(layer[1], t.background);
+        layer[2] = add(layer[2], t.emission);
+        layer[3] = add(layer[3], t.scattering);
+        layer[4] = add(layer[4], t.T_camera);
+        layer[5] = add(layer[5], t.tau);
+        steps += t.steps;
+    }
+    for (k = 0; aov && k < 6; k++) {
+        aov[3 * k] = (float)(layer[k].x / spp);
+        aov[3 * k + 1] = (float)(layer[k].y / spp);
+        aov[3 * k + 2] = (float)(layer[k].z / spp);
+    }
+    if (aov) aov[18] = (float)(steps / spp);
+    return scale(sum, 1.0 / spp);
+}
 
 vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_error *err)
 {
