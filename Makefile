@@ -73,19 +73,21 @@ scenes/grids/%.vol: scenes/bake/%.scene volren
 	@mkdir -p scenes/grids
 	./volren bake $< $* 64 $@
 
+# The cmocka suite, and what every build of it links.
+SUITE = $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
 tests/test_volren: tests/test_volren.c volren.c volren.h | deps
-	$(CC) $(CFLAGS) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	$(CC) $(CFLAGS) $(SUITE)
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
 tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps
-	$(CC) $(STD) $(WARN) $(WERROR) -O1 -ffp-contract=off $(OMP) $(SAN) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	$(CC) $(STD) $(WARN) $(WERROR) -O1 -ffp-contract=off $(OMP) $(SAN) $(PKG) $(SUITE)
 
 # The suite as other students' compilers build it: clang with OpenMP, and
 # $(CC) without OpenMP (as Apple's clang has none), single-threaded.
 tests/test_volren_clang: tests/test_volren.c volren.c volren.h | deps
-	clang $(STD) $(WARN) $(WERROR) $(OPT) $(if $(CLANG_OMP),$(CLANG_OMP),$(NO_OMP)) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	clang $(STD) $(WARN) $(WERROR) $(OPT) $(if $(CLANG_OMP),$(CLANG_OMP),$(NO_OMP)) $(PKG) $(SUITE)
 tests/test_volren_serial: tests/test_volren.c volren.c volren.h | deps
-	$(CC) $(STD) $(WARN) $(WERROR) $(OPT) $(NO_OMP) $(PKG) $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+	$(CC) $(STD) $(WARN) $(WERROR) $(OPT) $(NO_OMP) $(PKG) $(SUITE)
 
 # valgrind decodes no AVX-512 (nor other code newer than it), so it runs a
 # build of its own for the baseline CPU, whatever NATIVE says.
