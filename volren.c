@@ -390,16 +390,6 @@ typedef struct {
     vr_stats               stats;  /* what this thread did, summed by vr_render */
 } render_context;
 
-static render_context context_of(const vr_scene *s, const struct vr_cache *cache, struct noise_memos *memo)
-{
-    render_context ctx;
-    memset(&ctx, 0, sizeof ctx);
-    ctx.scene = s;
-    ctx.cache = cache;
-    ctx.memo = memo;
-    return ctx;
-}
-
 /* A render takes its fBm from fbm_lanes() (>>lanes, beyond the lecture):
    the same values as fbm(), bit for bit (lanes_should_equal_the_plain_noise),
    four octaves at a time. Without a memo (a context of NULL, as the tests
@@ -618,7 +608,6 @@ static double step_length(long j, long n, double span, double dt)
    everywhere, so that one step sums it exactly. */
 typedef struct {
     render_context  *ctx;
-    const vr_scene  *s;                       /* ctx->scene */
     ray              r;
     crossing         c;                       /* the media and the span boundaries */
     int              whole_homogeneous;       /* a constant span is one step */
@@ -643,7 +632,6 @@ static void march_begin(march *m, render_context *ctx, ray r, double t_min, doub
 {
     const vr_scene *s = ctx->scene;
     m->ctx = ctx;
-    m->s = s;
     m->r = r;
     m->dt = dt;
     m->xi = xi;
@@ -667,10 +655,10 @@ static int march_span(march *m)
         m->homogeneous = 1;
         for (k = 0; k < c->n; k++)
             if (c->t0[k] <= t && t <= c->t1[k]) {
-                const vr_object *o = &m->s->objects[c->object[k]];
+                const vr_object *o = &m->ctx->scene->objects[c->object[k]];
                 m->object[m->n] = o;
-                m->medium[m->n++] = &m->s->media[o->medium];
-                m->homogeneous &= m->s->media[o->medium].density.kind == VR_DENSITY_CONSTANT;
+                m->medium[m->n] = &m->ctx->scene->media[o->medium];
+                m->homogeneous &= m->medium[m->n++]->density.kind == VR_DENSITY_CONSTANT;
             }
         if (m->n == 0) continue;
         m->step = m->dt;
@@ -826,17 +814,17 @@ static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3
 static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera,
                              double T_camera, rng *rnd)
 {
-    const vr_scene *s = m->s;
+    const vr_scene *s = m->ctx->scene;
     vr_vec3 sum = v3s(0);
     int i, k, scatters = 0;
-    for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(s->media[m->object[k]->medium].sigma_s) > 0;
+    for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(m->medium[k]->sigma_s) > 0;
     if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
     /* SOLUTION BEGIN in_scattering
        TODO (lecture: in-scattering): S(x) above, summed over the lights,
        with r^2 at least LIGHT_MIN_DISTANCE^2, T_shadow from light_transmittance()
        (pass it m, the light's index, T_camera and rnd), f_p from phase_hg() or
        phase_isotropic() (g = 0).
-       STUB: (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
+       STUB: (void)s; (void)i; (void)x; (void)w_camera; (void)T_camera; (void)rnd;
        STUB: (void)phase_hg; (void)phase_isotropic; (void)light_transmittance; */
     for (i = 0; i < s->n_lights; i++) {
         const vr_light *light = &s->lights[i];
@@ -850,7 +838,7 @@ static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3
         L_i = mul(L_i, light_transmittance(m, i, x, w_light, dist, T_camera, rnd));
         if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
         for (k = 0; k < m->n; k++) {
-            const vr_medium *med = &s->media[m->object[k]->medium];
+            const vr_medium *med = m->medium[k];
             double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, w_light));
             sigma_s_fp = add(sigma_s_fp, scale(med->sigma_s, d[k] * f_p));
         }
@@ -898,9 +886,9 @@ static vr_vec3 emission_at(const march *m, const double *d)
     int k;
     /* SOLUTION BEGIN emission
        TODO (lecture: emission): e(x) above, with d[k] medium k's density
-       here and m->s->media[m->object[k]->medium].emission its e_k.
+       here and m->medium[k]->emission its e_k.
        STUB: (void)m; (void)d; (void)k; */
-    for (k = 0; k < m->n; k++) e = add(e, scale(m->s->media[m->object[k]->medium].emission, d[k]));
+    for (k = 0; k < m->n; k++) e = add(e, scale(m->medium[k]->emission, d[k]));
     /* SOLUTION END */
     return e;
 }
@@ -1125,7 +1113,7 @@ static double span_majorant(const march *m)
 {
     double sigma_bar = 0;
     int k;
-    for (k = 0; k < m->n; k++) sigma_bar += medium_majorant(&m->s->media[m->object[k]->medium]);
+    for (k = 0; k < m->n; k++) sigma_bar += medium_majorant(m->medium[k]);
     return sigma_bar;
 }
 
@@ -1265,6 +1253,19 @@ static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32
 #else
 struct noise_memos { int unused; };  /* the plain noise keeps no memo */
 #endif  /* VR_PLAIN_NOISE */
+
+/* A fresh render_context for one thread: memo (NULL, or the thread's
+   own) is emptied. */
+static render_context context_of(const vr_scene *s, const struct vr_cache *cache, struct noise_memos *memo)
+{
+    render_context ctx;
+    memset(&ctx, 0, sizeof ctx);
+    if (memo) memset(memo, 0, sizeof *memo);
+    ctx.scene = s;
+    ctx.cache = cache;
+    ctx.memo = memo;
+    return ctx;
+}
 
 /* Allocations go through alloc() and alloc_zeroed() (>>errors, Part III),
    which the tests can make fail. */
@@ -1474,7 +1475,7 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
 {
     march m;
     ray r;
-    vr_vec3 T, tau = v3s(0);
+    vr_vec3 T = v3s(1), tau = v3s(0);  /* T: the grid's part, 1 if the march gets to the light */
     if (cached_transmittance(g, x, &T)) return T;
     ctx->stats.shadow_rays++;
     r.origin = x;
@@ -1483,13 +1484,10 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
     while (march_next(&m)) {
         vr_vec3 end = ray_at(r, m.z + (1 - m.xi) * m.dz);  /* where the step ends */
         tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
-        if (inside_object(o, end) && cached_transmittance(g, end, &T)) {
-            ctx->stats.shadow_steps += (uint64_t)m.steps;
-            return mul(vexp(scale(tau, -1)), T);
-        }
+        if (inside_object(o, end) && cached_transmittance(g, end, &T)) break;
     }
     ctx->stats.shadow_steps += (uint64_t)m.steps;
-    return vexp(scale(tau, -1));
+    return mul(vexp(scale(tau, -1)), T);
 }
 
 /* T_shadow from x in object o to light number light, with the cache: 0 where
@@ -1533,7 +1531,6 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
             {
                 struct noise_memos memo;
                 render_context ctx;
-                memset(&memo, 0, sizeof memo);
                 ctx = context_of(s, NULL, &memo);
 #pragma omp for schedule(dynamic, 64)
                 for (k = 0; k < (long)nodes; k++) {
@@ -1551,10 +1548,12 @@ static struct vr_cache *cache_build(const vr_scene *s, int threads)
                     long n = res - 1;
                     vr_vec3 f = v3(k % n + 0.5, k / n % n + 0.5, k / n / n + 0.5);
                     vr_vec3 centre = add(g->lo, mul(sub(g->hi, g->lo), scale(f, 1.0 / n)));
-                    vr_vec3 tau = node_tau(&ctx, &s->objects[i], centre, s->lights[l].position);
-                    g->marched[k] = length(sub(centre, s->objects[i].center)) <= reach - half_diagonal &&
-                                    (kinked(&ctx, &s->objects[i], centre, half_cell, exp(-max2(min3(tau), 0))) ||
-                                     !cell_holds_tau(g, centre, tau));
+                    vr_vec3 tau;
+                    g->marched[k] = 0;
+                    if (length(sub(centre, s->objects[i].center)) > reach - half_diagonal) continue;  /* never read */
+                    tau = node_tau(&ctx, &s->objects[i], centre, s->lights[l].position);
+                    g->marched[k] = kinked(&ctx, &s->objects[i], centre, half_cell, exp(-max2(min3(tau), 0))) ||
+                                    !cell_holds_tau(g, centre, tau);
                 }
             }
         }
@@ -1731,7 +1730,6 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
         struct noise_memos memo;
         render_context ctx;
         int y;
-        memset(&memo, 0, sizeof memo);
         ctx = context_of(s, cache, &memo);
 #pragma omp for schedule(dynamic, 1)
         for (y = 0; y < s->height; y++) {
@@ -3183,7 +3181,6 @@ static int bake(const char *scene_path, const char *medium, const char *res_arg,
     {
         struct noise_memos memo;
         render_context ctx;
-        memset(&memo, 0, sizeof memo);
         ctx = context_of(s, NULL, &memo);
 #pragma omp for schedule(dynamic, 1)
         for (i = 0; i < (int)res; i++) {  /* one z slice each */

@@ -24,7 +24,6 @@ int main(int argc, char **argv)
     for (i = 0; i < POINTS; i++)
         points[i] = add(o->min, mul(sub(o->max, o->min),
                                     v3(rng_uniform(&rnd), rng_uniform(&rnd), rng_uniform(&rnd))));
-    memset(&memo, 0, sizeof memo);
     ctx = context_of(s, NULL, &memo);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (k = 0; k < PASSES; k++)
