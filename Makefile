@@ -143,13 +143,18 @@ pictures: volren
 doc-links:
 	tests/doc-links.sh --fix
 
-# The student tree (docs/assignments.md): every SOLUTION region of volren.c
-# a stub, or only those named, as in `make assignment REGIONS="phase"`.
+# The student tree (docs/assignments.md) in dist/assignment: the
+# assignments from the FROM-th on as stubs (1: all), at LEVEL guided (small
+# regions with TODOs) or full (whole functions), as in
+# `make assignment LEVEL=full FROM=4`.
+LEVEL ?= guided
+FROM  ?= 1
 assignment:
-	tests/assignment.sh tree dist/assignment $(REGIONS)
+	tests/assignment.sh tree dist/assignment --level $(LEVEL) --from $(FROM)
 
-# The stubbed tree builds without warnings, each region's tests fail with it
-# a stub, and the solution re-inserted is volren.c again and passes.
+# Every stage at both levels builds without warnings, passes the tests of
+# the assignments solved and fails each test of the next one; the solution
+# re-inserted into the student's file is volren.c again.
 assignment-check: volren tests/test_volren
 	tests/assignment.sh check
 

@@ -729,14 +729,24 @@ static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object 
 static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max,
                              double dt, double xi, const roulette *rr)
 {
+    /* FULL BEGIN transmittance
+       TODO (lecture: ray marching the optical depth): the sum above, over
+       the steps of a march: march_begin() with whole_homogeneous = 1 (a
+       constant span is then one step, summed exactly), march_next() until
+       it returns 0, extinction_at() for sigma_t at a step's point. After
+       each step, let tau_survives_roulette() stop the march when rr is not
+       NULL (tau is then INFINITY). Count m.steps into ctx->stats.shadow_steps.
+       STUB: (void)ctx; (void)r; (void)t_min; (void)t_max; (void)dt; (void)xi; (void)rr;
+       STUB: (void)tau_survives_roulette;
+       STUB: return v3s(0); */
     march m;
     vr_vec3 tau = v3s(0);
     march_begin(&m, ctx, r, t_min, t_max, dt, xi, 1);
     while (march_next(&m)) {
         /* SOLUTION BEGIN transmittance
-           TODO (lecture: the jittered quadrature): add sigma_t(z_j) dz_j to tau,
-           with z_j = m.z and dz_j = m.dz the step march_next() gives
-           (extinction_at() gives sigma_t at a point, ray_at() the point).
+           TODO (lecture: the ray-marched optical depth, the sum above): this
+           step's term of the sum, for the step that march_next() put into
+           m.z and m.dz (extinction_at() gives sigma_t at a point).
            STUB: (void)r; */
         tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
         /* SOLUTION END */
@@ -747,6 +757,7 @@ static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_
     }
     ctx->stats.shadow_steps += (uint64_t)m.steps;
     return tau;
+    /* FULL END */
 }
 
 /* 1 when an opaque surface lies between x and a light at distance dist
@@ -767,6 +778,19 @@ static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w_light, double d
 static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist,
                                     double T_camera, rng *rnd)
 {
+    /* FULL BEGIN in_scattering
+       TODO (lecture: shadow rays): T_shadow above. light_blocked() tests the
+       surfaces; the media's part is exp(-tau), with tau from your
+       optical_depth() from x towards the light, step s->march.shadow_step
+       and one offset xi per ray (rng_uniform(rnd), or 0.5 with
+       s->march.jitter off). Beyond the lecture, kept as given: count the
+       ray in ctx->stats.shadow_rays; after the surface test, make the
+       roulette rr = roulette_of(rnd, T_camera) and pass &rr to
+       optical_depth(); with s->march.ratio, return
+       ratio_tracking(ctx, r, 0, dist, &rr) instead of marching.
+       STUB: (void)ctx; (void)x; (void)w_light; (void)dist; (void)T_camera; (void)rnd;
+       STUB: (void)light_blocked; (void)roulette_of; (void)ratio_tracking;
+       STUB: return v3s(1); */
     const vr_scene *s = ctx->scene;
     roulette rr;
     ray r;
@@ -778,7 +802,7 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_li
     rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
     if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
     /* SOLUTION BEGIN in_scattering
-       TODO (lecture: shadow rays): the marched T_shadow above, by
+       TODO (lecture: shadow rays): the marched T_shadow above, from your
        optical_depth() with one offset xi per ray (0.5 with jitter off);
        pass &rr on for the roulette.
        STUB: (void)xi;
@@ -786,6 +810,7 @@ static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_li
     xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
     return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
     /* SOLUTION END */
+    /* FULL END */
 }
 
 /* T_shadow from x, in the march's current span, to light number light at
@@ -908,6 +933,25 @@ static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
 static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
                                 rng *rnd, ray_terms *out)
 {
+    /* FULL BEGIN transmittance
+       TODO (lecture: ray marching a camera ray): the march above, with
+       step s->march.step, one offset xi per ray (rng_uniform(rnd), or 0.5
+       with s->march.jitter off), and no whole homogeneous spans
+       (march_begin's last argument 0: in-scattering changes along a span).
+       At each step: its point, extinction_at() (which also fills each
+       medium's density into d[]), the terms e = emission_at() and
+       S = in_scattering() (pass it max3(T) as T_camera), each weighted by T
+       and by step_weights(), then the update of T. Fill *out (emission,
+       scattering, T_camera, tau = the summed sigma_t dz, steps = m.steps)
+       and add m.steps to ctx->stats.camera_steps. Beyond the lecture, kept
+       as given: rr = roulette_of(rnd, 1) before the march, and after each
+       update of T, when survives_roulette(&T, &rr) is 0, T = 0 and the
+       march ends.
+       STUB: (void)ctx; (void)r; (void)t_min; (void)t_max; (void)rnd;
+       STUB: (void)emission_at; (void)in_scattering; (void)step_weights; (void)roulette_of;
+       STUB: memset(out, 0, sizeof *out);
+       STUB: out->T_camera = v3s(1);
+       STUB: return v3s(0); */
     const vr_scene *s = ctx->scene;
     march m;
     double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
@@ -920,8 +964,18 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
         vr_vec3 sigma_t = extinction_at(&m, x, d);
         vr_vec3 S = in_scattering(&m, d, x, w_camera, max3(T), rnd);
         vr_vec3 weight = step_weights(sigma_t, m.dz);
+        /* SOLUTION BEGIN emission
+           TODO (lecture: emission, the sum above): this step's emission
+           term into L_e (emission_at() gives e at the step, weight its w_j).
+           STUB: (void)weight; (void)emission_at; */
         L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
+        /* SOLUTION END */
+        /* SOLUTION BEGIN in_scattering
+           TODO (lecture: in-scattering, the sum above): this step's
+           in-scattered term into L_s.
+           STUB: (void)S; */
         L_s = add(L_s, mul(T, mul(S, weight)));
+        /* SOLUTION END */
         /* SOLUTION BEGIN transmittance
            TODO (lecture: incremental transmittance): T_{j+1} above, over this step.
            STUB: (void)0; */
@@ -940,6 +994,7 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
     out->steps = (double)m.steps;
     ctx->stats.camera_steps += (uint64_t)m.steps;
     return add(L_e, L_s);
+    /* FULL END */
 }
 
 /* Lambertian surface lit by the point lights:
@@ -951,6 +1006,12 @@ static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera,
     const vr_material *mat = &s->materials[s->objects[h->object].material];
     vr_vec3 sum = v3s(0);
     int i;
+    /* SOLUTION BEGIN integrator
+       TODO (lecture: direct illumination at a surface): the sum above, over
+       the lights, with r^2 at least LIGHT_MIN_DISTANCE^2 and T_shadow from
+       your shadow_transmittance() (pass it T_camera and rnd); h->point and
+       h->normal are the hit point and its normal.
+       STUB: (void)s; (void)i; (void)T_camera; (void)rnd; */
     for (i = 0; i < s->n_lights; i++) {
         vr_vec3 to_light = sub(s->lights[i].position, h->point);
         double dist = length(to_light), cos_theta, r;
@@ -963,6 +1024,7 @@ static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera,
         sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
                            shadow_transmittance(ctx, h->point, w_light, dist, T_camera, rnd)));
     }
+    /* SOLUTION END */
     return scale(mul(mat->albedo, sum), 1.0 / PI);
 }
 
@@ -971,15 +1033,42 @@ static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera,
      L = L_media + T_camera * (L_surface or background) */
 static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
 {
+    /* FULL BEGIN transmittance
+       TODO (lecture: the simple volume integrator, steps 1 to 5): find the
+       first surface with nearest_surface() (from hit_epsilon(r.origin) on,
+       any distance), march the camera ray up to it (or to INFINITY) with
+       your march_camera_ray(), and add together: the media's light it
+       returns, and T_camera times the surface's light (shade_surface(),
+       pass it max3(T_camera)) or the background. Store those two products
+       in t->surface and t->background (0 for the one that does not apply);
+       where T_camera is 0, skip them (no shadow rays for what is hidden).
+       STUB: (void)ctx; (void)r; (void)rnd; (void)shade_surface; (void)march_camera_ray;
+       STUB: memset(t, 0, sizeof *t);
+       STUB: return v3s(0); */
     const vr_scene *s = ctx->scene;
     hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
     int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
     vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
     t->surface = t->background = v3s(0);
     if (max3(t->T_camera) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
-    if (on_surface) t->surface = mul(t->T_camera, shade_surface(ctx, &h, max3(t->T_camera), rnd));
-    else t->background = mul(t->T_camera, s->background);
+    if (on_surface) {
+        /* SOLUTION BEGIN integrator
+           TODO (lecture: the simple volume integrator, step 5): the
+           surface's light as the camera sees it, from shade_surface()
+           (pass it max3(t->T_camera) for the roulette).
+           STUB: (void)h; (void)shade_surface; */
+        t->surface = mul(t->T_camera, shade_surface(ctx, &h, max3(t->T_camera), rnd));
+        /* SOLUTION END */
+    } else {
+        /* SOLUTION BEGIN transmittance
+           TODO (lecture: attenuation, L = T L_background): the background
+           as the camera sees it through the media.
+           STUB: (void)s; */
+        t->background = mul(t->T_camera, s->background);
+        /* SOLUTION END */
+    }
     return add(L, add(t->surface, t->background));
+    /* FULL END */
 }
 
 

@@ -1,31 +1,75 @@
 #!/usr/bin/env bash
 # The assignment generator (docs/assignments.md). volren.c marks the code a
-# student writes as regions:
+# student writes as regions, at two levels:
 #
-#     /* SOLUTION BEGIN name
+#     /* SOLUTION BEGIN name          guided level: a few lines, with a TODO
 #        TODO: what to write, and the lecture's equation
 #        STUB: code that compiles and returns a neutral value */
 #     ... the solution ...
 #     /* SOLUTION END */
 #
-# usage: tests/assignment.sh stub IN OUT [NAME...]    regions NAME (all if none) replaced by their stubs
-#        tests/assignment.sh reinsert STUDENT SOLUTION OUT   the solution's regions put back
-#        tests/assignment.sh tree DIR [NAME...]        the student tree: the repository, regions a stub
-#        tests/assignment.sh check                     what CI checks (make assignment-check)
+#     /* FULL BEGIN name             full level: a whole function body, which
+#        TODO: ...                   may hold guided regions; at the guided
+#        STUB: ... */                level these markers are plain comments
+#     ... the solution ...
+#     /* FULL END */
+#
+# Each name is one assignment; tests/assignments.txt lists them in the order
+# of the course, with each one's own tests and their points. Stage k is the
+# tree in which assignments 1..k are solved and the later ones are stubs.
+#
+# usage: tests/assignment.sh tree DIR [--level L] [--from N | NAME...]
+#                                  the student tree: the repository, with the
+#                                  assignments from the N-th on (default: all),
+#                                  or those named, as stubs; L = guided (default) or full
+#        tests/assignment.sh reinsert TARGET SOURCE OUT [--only NAME...]
+#                                  TARGET with its regions (or only those named)
+#                                  taken from SOURCE: grading puts a student's
+#                                  regions into volren.c, `reinsert volren.c STUDENT.c OUT --only ...`
+#        tests/assignment.sh level L IN OUT   volren.c at one level: one kind of region
+#        tests/assignment.sh stub IN OUT [NAME...]   the regions of a one-level file as stubs
+#        tests/assignment.sh check        every stage at both levels (make assignment-check)
+#        tests/assignment.sh mutants [L]  wrong solutions the tests must catch (docs/assignments.md)
 set -euo pipefail
-list=tests/assignments.txt  # each region's own tests
+list=tests/assignments.txt
 
-# stub IN OUT NAMES: the student's form of each selected region is
+# level L IN OUT: IN (both kinds of markers) as a file of one level, whose
+# regions do not nest. guided: the FULL markers go. full: each FULL region
+# becomes a region "NAME full", and the guided markers inside it go.
+level() {
+  awk -v level="$1" '
+    function comment_end() { return $0 ~ /\*\/[ \t]*$/ }
+    function skip_comment() { while (!comment_end()) if ((getline) <= 0) exit 1 }
+    /^[ \t]*\/\* FULL BEGIN [a-z_]+/ {
+      if (level == "guided") { skip_comment(); next }
+      sub(/FULL BEGIN [a-z_]+/, "SOLUTION BEGIN " $4 " full"); full = 1; print; next
+    }
+    /^[ \t]*\/\* FULL END \*\// { if (level == "full") { sub(/FULL END/, "SOLUTION END"); print; full = 0 }; next }
+    full && /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/ { skip_comment(); next }
+    full && /^[ \t]*\/\* SOLUTION END \*\// { next }
+    { print }
+  ' "$2" > "$3"
+}
+
+# level_of FILE: both (volren.c, with FULL markers), full or guided.
+level_of() {
+  if grep -q 'FULL BEGIN [a-z_]' "$1"; then echo both
+  elif grep -q 'SOLUTION BEGIN [a-z_]* full' "$1"; then echo full
+  else echo guided; fi
+}
+
+# stub IN OUT NAMES: in a one-level file, the student's form of each
+# selected region (all when NAMES is empty) is
 #   /* SOLUTION BEGIN name */  /* TODO ... */  stub lines  /* SOLUTION END */
 stub() {
   awk -v names=" ${3:-} " '
     function selected(n) { return names == "  " || index(names, " " n " ") }
     state == 0 && match($0, /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/) {
       indent = substr($0, 1, match($0, /[^ \t]/) - 1)
-      name = $4
+      name = $4; full = $5 == "full" || $5 == "full*/" ? " full" : ""
       if (!selected(name)) { print; next }
       state = 1; todo = ""; code = ""; first = 1; line = $0
-      sub(/^[ \t]*\/\* SOLUTION BEGIN [a-z_]+:?[ \t]*/, "", line)
+      sub(/^[ \t]*\/\* SOLUTION BEGIN [a-z_]+( full)?:?[ \t]*/, "", line)
     }
     state == 0 { print; next }
     state == 1 {
@@ -37,7 +81,7 @@ stub() {
       else if (line != "") todo = todo (todo == "" ? indent "/* " : "\n" indent "   ") line
       line = ""
       if (done) {
-        print indent "/* SOLUTION BEGIN " name " */"
+        print indent "/* SOLUTION BEGIN " name full " */"
         print todo " */"
         printf "%s", code
         state = 2
@@ -49,11 +93,20 @@ stub() {
   ' "$1" > "$2"
 }
 
-# reinsert STUDENT SOLUTION OUT: every region of STUDENT becomes the region
-# of the same name and order in SOLUTION, header and all.
+# reinsert TARGET SOURCE OUT NAMES: TARGET with each region (of NAMES, all
+# if empty) replaced by the region of the same name and order in SOURCE,
+# header and all. volren.c on either side is first taken to the other's level.
 reinsert() {
-  awk '
-    FNR == NR {  # the solution: remember each region, in order per name
+  local target=$1 source=$2 lt ls tmp
+  tmp=$(mktemp -d)
+  lt=$(level_of "$target") ls=$(level_of "$source")
+  if [ "$lt" = both ] && [ "$ls" = both ]; then lt=guided ls=guided; level guided "$target" "$tmp/t"; level guided "$source" "$tmp/s"
+  elif [ "$lt" = both ]; then level "$ls" "$target" "$tmp/t"; cp "$source" "$tmp/s"
+  elif [ "$ls" = both ]; then level "$lt" "$source" "$tmp/s"; cp "$target" "$tmp/t"
+  else cp "$target" "$tmp/t"; cp "$source" "$tmp/s"; fi
+  awk -v names=" ${4:-} " '
+    function selected(n) { return names == "  " || index(names, " " n " ") }
+    FNR == NR {  # the source: remember each region, in order per name
       if (match($0, /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/)) { key = $4 "#" (++count[$4]); region[key] = "" }
       if (key != "") region[key] = region[key] $0 "\n"
       if ($0 ~ /^[ \t]*\/\* SOLUTION END \*\//) key = ""
@@ -61,85 +114,135 @@ reinsert() {
     }
     !inside && match($0, /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/) {
       key = $4 "#" (++seen[$4])
-      if (!(key in region)) { print "no solution for region " key > "/dev/stderr"; exit 1 }
+      if (!selected($4)) { print; next }
+      if (!(key in region)) { print "no region " key " to take (are both files of one level?)" > "/dev/stderr"; exit 1 }
       printf "%s", region[key]; inside = 1; next
     }
     inside { if ($0 ~ /^[ \t]*\/\* SOLUTION END \*\//) inside = 0; next }
     { print }
-  ' "$2" "$1" > "$3"
+  ' "$tmp/s" "$tmp/t" > "$3"
+  rm -rf "$tmp"
 }
 
-# tree DIR [NAMES]: the files git tracks, with volren.c's regions NAMES
-# (all if none) stubbed.
+# The assignments in the course's order, each one's tests, and its points.
+assignments() { awk '!/^#/ && NF && !seen[$1]++ { print $1 }' "$list"; }
+tests_of() { awk -v a="$1" '$1 == a { print $3 }' "$list"; }
+from() { assignments | tail -n +"$1" | xargs; }  # the assignments from the N-th on
+
+# tree DIR LEVEL NAMES: the files git tracks (not tests/hidden, the
+# lecturer's), volren.c at LEVEL with the regions NAMES stubbed.
 tree() {
-  rm -rf "$1" && mkdir -p "$1"
-  git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$1"
-  stub volren.c "$1/volren.c" "${2:-}"
-  { printf '> **A student tree**, made by `make assignment`: the SOLUTION regions of\n'
-    printf '> `volren.c` (%s) are stubs to write. docs/assignments.md says\n' "$(grep -o 'SOLUTION BEGIN [a-z_]* \*/' "$1/volren.c" | awk '!s[$3]++ { printf "%s%s", n++ ? ", " : "", $3 }')"
-    printf '> what to write, which tests check it, and what to hand in.\n>\n'
-    printf '> While you work: `make check` runs the test suite alone (under half a\n'
-    printf '> minute); `./tests/test_volren NAME` runs one test, and a glob such as\n'
-    printf "> \`./tests/test_volren 'phase_*'\` those whose names match it. \`make test\`\n"
-    printf '> runs everything: the suite built three ways, sanitizers, valgrind, fuzzing.\n\n'
-    cat README.md; } > "$1/README.md"
-  (cd "$1" && tests/doc-links.sh --fix >/dev/null)  # the docs' links, to the stubbed file's lines
+  local dir=$1 lvl=$2 names=$3
+  rm -rf "$dir" && mkdir -p "$dir"
+  git ls-files -z -- . ":!tests/hidden" | tar --null -T - -cf - | tar -xf - -C "$dir"
+  level "$lvl" volren.c "$dir/volren.one"
+  stub "$dir/volren.one" "$dir/volren.c" "$names"
+  rm "$dir/volren.one"
+  { printf '> **A student tree** (%s level), made by `make assignment`: the regions\n' "$lvl"
+    printf '> `SOLUTION BEGIN` ... `SOLUTION END` of `volren.c` are yours to write, in\n'
+    printf '> this order: %s.\n' "$(for a in $names; do grep -q "SOLUTION BEGIN $a\b" "$dir/volren.c" && printf '%s ' "$a"; done | sed 's/ $//; s/ /, /g')"
+    printf '> Start with docs/assignments.md: what to write, which tests check it,\n'
+    printf '> what to hand in, and one page per assignment.\n>\n'
+    printf '> While you work: `make check` runs the test suite (under half a minute;\n'
+    printf '> the tests of assignments you have not written yet fail);\n'
+    printf "> \`./tests/test_volren NAME\` runs one test, and a glob such as \`'phase_*'\`\n"
+    printf '> those whose names match. `make grade` scores every assignment (tests\n'
+    printf '> only). To check a hand-in image: `./volren -o NAME.exr scenes/handin/NAME.scene`,\n'
+    printf '> then `./volren diff --z NAME.exr tests/reference/handin/NAME.exr`\n'
+    printf '> (docs/assignments.md, "Hand-ins").\n\n'
+    cat README.md; } > "$dir/README.md"
+  (cd "$dir" && tests/doc-links.sh --fix >/dev/null)  # the docs' links, to the stubbed file's lines
 }
 
-# regions: the names of volren.c's regions, once each, in order
-regions() { grep -o 'SOLUTION BEGIN [a-z_]*' volren.c | awk '!seen[$3]++ { print $3 }'; }
-tests_of() { awk -v r="$1" '$1 == r { $1 = ""; print }' "$list"; }
+# sources DIR: what building the suite needs, without volren.c.
+sources() {
+  mkdir -p "$1/tests"
+  cp Makefile volren.h "$1/"
+  cp tests/*.c tests/*.h tests/deps.sh "$1/tests/"
+  if [ -d tests/hidden ]; then cp -r tests/hidden "$1/tests/"; fi
+}
 
-# check: the three facts CI checks.
-#  1. the student tree builds without a warning (-Werror);
-#  2. with any one region a stub, each of its own tests fails;
-#  3. the solution re-inserted gives volren.c back, byte for byte, and passes.
+# run_test BIN NAME: 0 when the test passes (in its own process, 120 s at most).
+run_test() { timeout 120 "$1" "$2" >/dev/null 2>&1; }
+
+# check: what CI checks.
+#  1. the lists agree: every region of volren.c has tests, every test exists
+#     and docs/assignments.md names it;
+#  2. at both levels, at every stage k = 0..n: the tree builds without a
+#     warning (-Werror), the tests of assignments 1..k pass, and each test
+#     of assignment k + 1 fails;
+#  3. at both levels, the solution re-inserted into the student's file is
+#     volren.c at that level again, byte for byte.
 check() {
-  local work r t
+  local work a t lvl k n names stage_of failed=0
   if ! grep -q '^ *STUB:' volren.c; then echo "volren.c holds no solutions (a student tree): nothing to check"; return 0; fi
   work=$(mktemp -d)
   trap 'rm -rf "$work"' RETURN
-  for r in $(regions); do
-    [ -n "$(tests_of "$r")" ] || { echo "$list: region '$r' of volren.c has no tests"; return 1; }
-    for t in $(tests_of "$r"); do
-      grep -q "$t" docs/assignments.md || { echo "docs/assignments.md does not name $r's test $t"; return 1; }
+  echo "== 1. the regions, tests/assignments.txt and docs/assignments.md agree"
+  for a in $(grep -o '\(SOLUTION\|FULL\) BEGIN [a-z_]*' volren.c | awk '{ print $3 }' | sort -u); do
+    [ -n "$(tests_of "$a")" ] || { echo "$list: region '$a' of volren.c has no tests"; return 1; }
+  done
+  for a in $(assignments); do
+    grep -q "SOLUTION BEGIN $a\b" volren.c || { echo "$list: assignment '$a' has no region in volren.c"; return 1; }
+    for t in $(tests_of "$a"); do
+      grep -q "^static void $t(" tests/test_volren.c tests/hidden/*.c 2>/dev/null || { echo "$list: no test $t"; return 1; }
+      grep -q "$t" docs/assignments.md || [ -d tests/hidden ] || { echo "docs/assignments.md does not name $a's test $t"; return 1; }
     done
   done
-  echo "== 1. the student tree (every region a stub) builds without warnings"
-  tree "$work/student"
-  make -s -C "$work/student" CI=1 volren tests/test_volren
-  echo "== 2. with one region a stub, its own tests fail"
-  for r in $(regions); do  # a copy of the sources with region r a stub, tests run from here
-    mkdir -p "$work/$r/tests"
-    cp Makefile volren.h "$work/$r/" && cp tests/*.c tests/*.h tests/deps.sh "$work/$r/tests/"
-    stub volren.c "$work/$r/volren.c" "$r"
-    make -s -C "$work/$r" CI=1 tests/test_volren
-    for t in $(tests_of "$r"); do
-      if "$work/$r/tests/test_volren" "$t" >/dev/null 2>&1; then
-        echo "FAIL: with region '$r' a stub, test $t still passes"; return 1
-      fi
-      echo "   $r: $t fails"
+  n=$(assignments | wc -l)
+  for lvl in guided full; do
+    echo "== 2. $lvl level: stage k has assignments 1..k solved; their tests pass, and those of k + 1 fail"
+    level "$lvl" volren.c "$work/$lvl.c"
+    for k in $(seq 0 "$n"); do
+      sources "$work/$lvl-$k"
+      stub "$work/$lvl.c" "$work/$lvl-$k/volren.c" "$(from $((k + 1)))"
+      [ "$k" -lt "$n" ] || cp "$work/$lvl.c" "$work/$lvl-$k/volren.c"
+      make -s -C "$work/$lvl-$k" CI=1 volren tests/test_volren >/dev/null
+      for a in $(assignments | head -n "$((k + 1))"); do
+        stage_of=$(assignments | grep -nx "$a" | cut -d: -f1)
+        for t in $(tests_of "$a"); do
+          if run_test "$work/$lvl-$k/tests/test_volren" "$t"; then
+            [ "$stage_of" -le "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, a stub) passes"; failed=1; }
+          else
+            [ "$stage_of" -gt "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, solved) fails"; failed=1; }
+          fi
+        done
+      done
+      echo "   stage $k: builds; $(for a in $(assignments | head -n "$k"); do tests_of "$a"; done | wc -l) tests pass$([ "$k" -lt "$n" ] && echo ", the $(tests_of "$(assignments | sed -n "$((k + 1))p")" | wc -l) of $(assignments | sed -n "$((k + 1))p") fail")"
+      rm -rf "$work/$lvl-$k"
     done
+    stub "$work/$lvl.c" "$work/student.c" ""
+    reinsert "$work/student.c" volren.c "$work/back.c"
+    cmp "$work/$lvl.c" "$work/back.c"
+    echo "== 3. $lvl level: the solution re-inserted into the student's file is volren.c again, byte for byte"
   done
-  echo "== 3. the solution re-inserted is volren.c again, and its tests pass"
-  mkdir -p "$work/back/tests"
-  cp Makefile volren.h "$work/back/" && cp tests/*.c tests/*.h tests/deps.sh "$work/back/tests/"
-  reinsert "$work/student/volren.c" volren.c "$work/back/volren.c"
-  cmp volren.c "$work/back/volren.c"
-  make -s -C "$work/back" CI=1 tests/test_volren
-  for r in $(regions); do
-    for t in $(tests_of "$r"); do
-      "$work/back/tests/test_volren" "$t" >/dev/null 2>&1 || { echo "FAIL: $t fails with the solution"; return 1; }
-    done
-  done
-  echo "   volren.c is back, byte for byte; the tests of all $(regions | wc -l) regions pass"
+  [ "$failed" = 0 ]
 }
 
 case "${1:-}" in
+  tree)
+    [ $# -ge 2 ] || { echo "usage: $0 tree DIR [--level guided|full] [--from N | NAME...]"; exit 2; }
+    dir=$2 lvl=guided names=""; shift 2
+    while [ $# -gt 0 ]; do
+      case $1 in
+        --level) lvl=${2:-}; shift 2 ;;
+        --from) names=$(from "${2:-1}"); shift 2 ;;
+        *) names="$names $1"; shift ;;
+      esac
+    done
+    case $lvl in guided|full) ;; *) echo "$0: --level is guided or full, not '$lvl'"; exit 2 ;; esac
+    [ -n "${names// /}" ] || names=$(from 1)
+    tree "$dir" "$lvl" "$names"
+    echo "wrote the student tree $dir ($lvl level), with stubs for: $(echo $names)" ;;
+  reinsert)
+    [ $# -ge 4 ] || { echo "usage: $0 reinsert TARGET SOURCE OUT [--only NAME...]"; exit 2; }
+    target=$2 source=$3 out=$4; shift 4
+    [ $# -eq 0 ] || { [ "$1" = --only ] && [ $# -ge 2 ]; } || { echo "usage: $0 reinsert TARGET SOURCE OUT [--only NAME...]"; exit 2; }
+    [ $# -eq 0 ] || shift
+    reinsert "$target" "$source" "$out" "$*" ;;
+  level) [ $# -eq 4 ] || { echo "usage: $0 level guided|full IN OUT"; exit 2; }; level "$2" "$3" "$4" ;;
   stub) [ $# -ge 3 ] || { echo "usage: $0 stub IN OUT [NAME...]"; exit 2; }; in=$2 out=$3; shift 3; stub "$in" "$out" "$*" ;;
-  reinsert) [ $# -eq 4 ] || { echo "usage: $0 reinsert STUDENT SOLUTION OUT"; exit 2; }; reinsert "$2" "$3" "$4" ;;
-  tree) [ $# -ge 2 ] || { echo "usage: $0 tree DIR [NAME...]"; exit 2; }; dir=$2; shift 2
-        tree "$dir" "$*"; echo "wrote the student tree $dir, with stubs for: ${*:-$(regions | xargs)}" ;;
   check) check ;;
-  *) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
+  mutants) shift; exec tests/mutants.sh "$@" ;;
+  *) sed -n '2,33p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
 esac

@@ -161,27 +161,41 @@ static void overlapping_media_should_add_their_coefficients(void **state)
     vr_scene_free(s);
 }
 
-/* A puff sphere of radius 1 and sigma_t 2: through its centre
-   tau = 2 integral_{-1}^{1} (1 - s^2)^2 ds = 2 * 16/15. */
-static const char puff_scene[] =
+/* A sphere of radius 1, sigma_t 2, whose density is smooth noise (the
+   given density, so that the tests of transmittance need no later
+   assignment): the exact tau along the x axis through it, by Simpson's
+   rule on density_at() with 20000 intervals. */
+static const char noise_scene[] =
     "camera eye -5 0 0 target 0 0 0\n"
-    "medium m sigma_a 1 1 1 sigma_s 1 1 1 density puff\n"
+    "medium m sigma_a 1 1 1 sigma_s 1 1 1 density noise scale 1.2 octaves 2 amplitude 0.8 seed 3\n"
     "sphere center 0 0 0 radius 1 medium m\n";
 
-static double puff_tau(const vr_scene *s, double step, double xi)
+static double simpson_weight(int i, int n) { return i == 0 || i == n ? 1 : (i % 2 ? 4 : 2); }
+
+static double noise_tau_exact(const vr_scene *s)
+{
+    const int n = 20000;
+    double sum = 0;
+    int i;
+    for (i = 0; i <= n; i++)
+        sum += simpson_weight(i, n) * 2 * density_at(NULL, &s->media[0], &s->objects[0], v3(-1 + 2.0 * i / n, 0, 0));
+    return sum * (2.0 / n) / 3;
+}
+
+static double noise_tau(const vr_scene *s, double step, double xi)
 {
     return optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, step, xi, NULL).x;
 }
 
 static void quadrature_error_should_shrink_with_the_step(void **state)
 {
-    vr_scene *s = scene_of(puff_scene);
-    double exact = 2 * 16.0 / 15.0, previous = INFINITY;
+    vr_scene *s = scene_of(noise_scene);
+    double exact = noise_tau_exact(s), previous = INFINITY;
     static const double steps[] = {0.4, 0.2, 0.1, 0.05, 0.025};
     size_t i;
     (void)state;
     for (i = 0; i < COUNT(steps); i++) {
-        double error = fabs(puff_tau(s, steps[i], 0.5) - exact);
+        double error = fabs(noise_tau(s, steps[i], 0.5) - exact);
         assert_true(error < previous);  /* midpoint rule: error ~ step^2 */
         previous = error;
     }
@@ -191,25 +205,25 @@ static void quadrature_error_should_shrink_with_the_step(void **state)
 
 static void jittered_quadrature_should_be_unbiased_over_xi(void **state)
 {
-    /* E_xi[sum_j f(a + (j + xi) dt) dt] = integral f, for any step: the mean
-       over evenly spread xi matches the integral, while one fixed xi does not. */
-    vr_scene *s = scene_of(puff_scene);
-    double exact = 2 * 16.0 / 15.0, mean = 0;
+    /* E_xi[sum_j f(a + (j + xi) dz_j) dz_j] = integral f, for any step: the
+       mean over evenly spread xi matches the integral, one fixed xi does not. */
+    vr_scene *s = scene_of(noise_scene);
+    double exact = noise_tau_exact(s), mean = 0;
     int k, K = 2000;
     (void)state;
-    for (k = 0; k < K; k++) mean += puff_tau(s, 0.3, (k + 0.5) / K) / K;
+    for (k = 0; k < K; k++) mean += noise_tau(s, 0.3, (k + 0.5) / K) / K;
     assert_near(mean, exact, 1e-6);
-    assert_true(fabs(puff_tau(s, 0.3, 0.0) - exact) > 1e-3);
+    assert_true(fabs(noise_tau(s, 0.3, 0.0) - exact) > 1e-3);
     vr_scene_free(s);
 }
 
 /* The mean of T = exp(-tau_est) over evenly spread xi: the expectation
-   of the jittered quadrature's transmittance through the puff (step dt). */
+   of the jittered quadrature's transmittance through the sphere (step dt). */
 static double quadrature_mean_T(const vr_scene *s, double dt)
 {
     double mean = 0;
     int k, K = 4000;
-    for (k = 0; k < K; k++) mean += exp(-puff_tau(s, dt, (k + 0.5) / K)) / K;
+    for (k = 0; k < K; k++) mean += exp(-noise_tau(s, dt, (k + 0.5) / K)) / K;
     return mean;
 }
 
@@ -217,8 +231,8 @@ static void quadrature_transmittance_bias_should_shrink_with_the_step(void **sta
 {
     /* tau_est is unbiased, but E[exp(-tau_est)] > exp(-E[tau_est]) (Jensen):
        T is biased upwards, by about Var(tau_est) T / 2, which shrinks like dt^2. */
-    vr_scene *s = scene_of(puff_scene);
-    double exact = exp(-2 * 16.0 / 15.0), previous = INFINITY;
+    vr_scene *s = scene_of(noise_scene);
+    double exact = exp(-noise_tau_exact(s)), previous = INFINITY;
     static const double steps[] = {0.8, 0.4, 0.2, 0.1};
     size_t i;
     (void)state;
@@ -229,6 +243,31 @@ static void quadrature_transmittance_bias_should_shrink_with_the_step(void **sta
         previous = bias;
     }
     assert_true(previous < 1e-4 * exact);
+    vr_scene_free(s);
+}
+
+static void camera_transmittance_should_use_each_steps_length(void **state)
+{
+    /* The slab's span of 2 is no multiple of these steps, so its last step
+       is shorter (dz_j < dt): T_camera = exp(-sigma_t 2) all the same, at
+       any offset, and exp(-sigma_t 0.9) for a segment ending inside. */
+    static const double steps[] = {0.3, 0.7, 1.3, 0.45};
+    vr_scene *s = scene_of(slab_scene);
+    size_t i;
+    int k;
+    (void)state;
+    s->media[0].density.kind = VR_DENSITY_NOISE;  /* forces the march ... */
+    s->media[0].density.amplitude = 0;            /* ... of a density that is 1 */
+    for (i = 0; i < COUNT(steps); i++)
+        for (k = 0; k < 3; k++) {
+            rng rnd = rng_for_pixel(5, (uint64_t)k);
+            ray_terms T;
+            s->march.step = steps[i];
+            march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
+            assert_rgb_near(T.T_camera, exp_neg(v3(0.5 * 2, 0.6 * 2, 0.7 * 2)), 1e-12);
+            march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 5.9, &rnd, &T);
+            assert_rgb_near(T.T_camera, exp_neg(v3(0.5 * 0.9, 0.6 * 0.9, 0.7 * 0.9)), 1e-12);
+        }
     vr_scene_free(s);
 }
 
@@ -338,21 +377,62 @@ static void camera_inside_an_emitting_medium_should_see_its_closed_form(void **s
     vr_scene_free(s);
 }
 
+static void emission_should_follow_the_density_of_overlapping_media(void **state)
+{
+    /* Two overlapping emitters, one of noise density. The march's emission
+       is, at its own steps (jitter off: each z_j in the middle of its step),
+         L_e = sum_j T_j e(z_j) w_j,   e = sum_k d_k(z_j) e_k,
+         T_{j+1} = T_j exp(-sigma_t(z_j) dz_j),   w_j = (1 - exp(-sigma_t dz_j)) / sigma_t
+       computed here from density_at() alone. */
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nmarch step 0.15 jitter off\n"
+                           "medium a sigma_a 0.4 0.6 0.8 sigma_s 0 0 0 emission 1 2 3 "
+                           "density noise scale 2 octaves 2 amplitude 0.9 seed 7\n"
+                           "medium b sigma_a 0.5 0.5 0.5 sigma_s 0 0 0 emission 2 1 0.5\n"
+                           "box min 0 -1 -1 max 2 1 1 medium a\n"
+                           "box min 1.2 -1 -1 max 3.1 1 1 medium b\n");
+    ray r = ray_of(-5, 0.2, 0.1, 1, 0, 0);
+    vr_vec3 T = v3s(1), expected = v3s(0);
+    rng rnd = rng_for_pixel(0, 0);
+    ray_terms out;
+    march m;
+    (void)state;
+    march_begin(&m, ctx(s), r, 0, INFINITY, 0.15, 0.5, 0);
+    while (march_next(&m)) {
+        vr_vec3 x = ray_at(r, m.z), sigma_t = v3s(0), e = v3s(0), w;
+        int k;
+        for (k = 0; k < m.n; k++) {
+            double d_k = density_at(NULL, m.medium[k], m.object[k], x);
+            sigma_t = add(sigma_t, scale(add(m.medium[k]->sigma_a, m.medium[k]->sigma_s), d_k));
+            e = add(e, scale(m.medium[k]->emission, d_k));
+        }
+        assert_true(min3(sigma_t) > 0);
+        w = v3(-expm1(-sigma_t.x * m.dz) / sigma_t.x, -expm1(-sigma_t.y * m.dz) / sigma_t.y,
+               -expm1(-sigma_t.z * m.dz) / sigma_t.z);
+        expected = add(expected, mul(T, mul(e, w)));
+        T = mul(T, exp_neg(scale(sigma_t, m.dz)));
+    }
+    march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &out);
+    assert_true(expected.x > 0.5 && expected.z > 0.5);
+    assert_rgb_near(out.emission, expected, 1e-12);
+    assert_rgb_near(out.T_camera, T, 1e-12);
+    vr_scene_free(s);
+}
+
 /* Single scattering in a sphere (radius 1, centre 0) of density d, lit by
    a point light outside it, along a camera ray from (-4, 0.3, 0) along +x:
      L = integral_{t0}^{t1} T_camera(t) d(x) sigma_s f_p I T_shadow(x) / r(x)^2 dt
      T_camera(t) = exp(-sigma_t integral_{t0}^{t} d),  T_shadow(x) = exp(-sigma_t integral_x^exit d)
-   with d = 1 (homogeneous) or the puff (1 - |x|^2)^2. Reference: Simpson's
-   rule, the shadow ray's optical depth by a nested Simpson rule. */
-static double reference_density(int puff, vr_vec3 x)
+   with d = 1 (homogeneous) or smooth noise (the given density, read with
+   density_at()). Reference: Simpson's rule, the shadow ray's optical depth
+   by a nested Simpson rule. */
+static const vr_scene *reference_scene;  /* NULL: d = 1 */
+static double reference_density(int noise, vr_vec3 x)
 {
-    double r2 = dot(x, x);
-    return !puff ? 1 : r2 < 1 ? (1 - r2) * (1 - r2) : 0;
+    if (!noise) return 1;
+    return dot(x, x) <= 1 ? density_at(NULL, &reference_scene->media[0], &reference_scene->objects[0], x) : 0;
 }
 
-static double simpson_weight(int i, int n) { return i == 0 || i == n ? 1 : (i % 2 ? 4 : 2); }
-
-static double single_scattering_reference(int puff, double sigma_a, double sigma_s, double g, vr_vec3 light, double I)
+static double single_scattering_reference(int noise, double sigma_a, double sigma_s, double g, vr_vec3 light, double I)
 {
     const double oy = 0.3, t0 = 4 - sqrt(1 - oy * oy), t1 = 4 + sqrt(1 - oy * oy);
     const double sigma_t = sigma_a + sigma_s;
@@ -365,12 +445,12 @@ static double single_scattering_reference(int puff, double sigma_a, double sigma
         double r = length(to), b, l, tau_shadow = 0, f;
         vr_vec3 w = scale(to, 1 / r);
         if (i > 0)  /* trapezoid on the fine grid is enough for a smooth d: O(h^2) ~ 1e-7 */
-            tau_view += sigma_t * 0.5 * h * (reference_density(puff, v3(-4 + t - h, oy, 0)) + reference_density(puff, x));
+            tau_view += sigma_t * 0.5 * h * (reference_density(noise, v3(-4 + t - h, oy, 0)) + reference_density(noise, x));
         b = dot(x, w);
         l = -b + sqrt(b * b - (dot(x, x) - 1));  /* exit of x + l w from the unit sphere */
         for (j = 0; j <= m; j++)
-            tau_shadow += sigma_t * reference_density(puff, add(x, scale(w, l * j / m))) * simpson_weight(j, m) * l / m / 3;
-        f = exp(-tau_view) * reference_density(puff, x) * sigma_s *
+            tau_shadow += sigma_t * reference_density(noise, add(x, scale(w, l * j / m))) * simpson_weight(j, m) * l / m / 3;
+        f = exp(-tau_view) * reference_density(noise, x) * sigma_s *
             phase_hg(g, dot(v3(-1, 0, 0), w)) * I * exp(-tau_shadow) / (r * r);
         sum += f * simpson_weight(i, n);
     }
@@ -382,14 +462,14 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
     static const double gs[] = {0.0, 0.6, -0.4};
     static const vr_vec3 lights[] = {{0.5, 3, 0.2}, {3, 0.5, -0.5}};
     size_t gi, li;
-    int puff;
+    int noise;
     (void)state;
-    for (puff = 0; puff <= 1; puff++)
+    for (noise = 0; noise <= 1; noise++)
         for (gi = 0; gi < COUNT(gs); gi++)
             for (li = 0; li < COUNT(lights); li++) {
                 char text[512];
                 vr_scene *s;
-                double mean = 0, expected = single_scattering_reference(puff, 0.1, 0.5, gs[gi], lights[li], 10);
+                double mean = 0, expected;
                 int k, K = 64;
                 snprintf(text, sizeof text,
                          "camera eye -4 0.3 0 target 0 0.3 0\n"
@@ -397,8 +477,11 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
                          "light point position %.17g %.17g %.17g intensity 10 10 10\n"
                          "medium m sigma_a 0.1 0.1 0.1 sigma_s 0.5 0.5 0.5 g %g density %s\n"
                          "sphere center 0 0 0 radius 1 medium m\n",
-                         lights[li].x, lights[li].y, lights[li].z, gs[gi], puff ? "puff" : "constant");
+                         lights[li].x, lights[li].y, lights[li].z, gs[gi],
+                         noise ? "noise scale 1.2 octaves 2 amplitude 0.8 seed 3" : "constant");
                 s = scene_of(text);
+                reference_scene = s;
+                expected = single_scattering_reference(noise, 0.1, 0.5, gs[gi], lights[li], 10);
                 for (k = 0; k < K; k++) {
                     rng rnd = rng_for_pixel(3, (uint64_t)k);
                     ray_terms T;
@@ -409,18 +492,64 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
             }
 }
 
+/* The chord length from x, inside a sphere (centre c, radius R), to where
+   x + l w leaves it. */
+static double chord_to_exit(vr_vec3 x, vr_vec3 w, vr_vec3 c, double R)
+{
+    vr_vec3 p = sub(x, c);
+    double b = dot(p, w);
+    return -b + sqrt(b * b - (dot(p, p) - R * R));
+}
+
+static void in_scattering_should_match_its_formula_at_a_point(void **state)
+{
+    /* Two overlapping constant media of other sigma_s and g, two lights,
+       and the densities d_k = 0.7 and 1.3 passed in at a point x:
+         S = sum_lights I / r^2 T_shadow sum_k d_k sigma_s,k f_p,k(dot(w_camera, w_light))
+       with T_shadow = exp(-sum_k sigma_t,k (chord from x out of sphere k)). */
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\n"
+                           "light point position 0.3 3 0.2 intensity 10 20 30\n"
+                           "light point position -2 -0.5 1 intensity 5 5 5\n"
+                           "medium a sigma_a 0.2 0.2 0.2 sigma_s 0.5 0.6 0.7 g 0.6\n"
+                           "medium b sigma_a 0.1 0.1 0.1 sigma_s 0.3 0.3 0.3 g -0.3\n"
+                           "sphere center 0 0 0 radius 1 medium a\n"
+                           "sphere center 0.5 0 0 radius 1 medium b\n");
+    vr_vec3 x = v3(0.2, 0.1, 0.05), w_camera = v3(-1, 0, 0), expected = v3s(0);
+    double d[2] = {0.7, 1.3};
+    rng rnd = rng_for_pixel(0, 0);
+    march m;
+    int i;
+    (void)state;
+    march_begin(&m, ctx(s), ray_of(-5, 0.1, 0.05, 1, 0, 0), 0, INFINITY, 0.1, 0.5, 0);
+    do assert_true(march_next(&m));
+    while (m.n < 2);  /* the span where both media are */
+    for (i = 0; i < s->n_lights; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, x), w_light = normalize(to_light), f = v3s(0);
+        double r2 = dot(to_light, to_light);
+        vr_vec3 tau = add(scale(v3(0.7, 0.8, 0.9), chord_to_exit(x, w_light, v3(0, 0, 0), 1)),
+                          scale(v3s(0.4), chord_to_exit(x, w_light, v3(0.5, 0, 0), 1)));
+        f = add(scale(v3(0.5, 0.6, 0.7), d[0] * phase_hg(0.6, dot(w_camera, w_light))),
+                scale(v3(0.3, 0.3, 0.3), d[1] * phase_hg(-0.3, dot(w_camera, w_light))));
+        expected = add(expected, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
+    }
+    assert_rgb_near(in_scattering(&m, d, x, w_camera, 1, &rnd), expected, 1e-12);
+    vr_scene_free(s);
+}
+
 static void lambertian_surface_should_match_closed_form(void **state)
 {
-    /* L = albedo / pi * I cos_theta / r^2, seen straight from above */
+    /* L = albedo / pi * sum_lights I cos_theta / r^2, seen straight from
+       above; the third light is below the floor, behind its surface */
     vr_scene *s = scene_of("camera eye 0 5 0 target 0 0 0 up 0 0 -1\n"
                            "light point position 2 2 0 intensity 8 8 8\n"
+                           "light point position -1 3 1 intensity 1 2 3\n"
+                           "light point position 0 -0.5 0 intensity 9 9 9\n"
                            "material white diffuse 0.5 0.25 1\n"
                            "box min -10 -1 -10 max 10 0 10 material white\n");
     rng rnd = rng_for_pixel(0, 0);
-    double r2 = 8, cos_theta = 2 / sqrt(8);
+    vr_vec3 expected = add(scale(v3s(8), (2 / sqrt(8)) / 8), scale(v3(1, 2, 3), (3 / sqrt(11)) / 11));
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd),
-                    scale(v3(0.5, 0.25, 1), 8 * cos_theta / (r2 * PI)), 1e-12);
+    assert_rgb_near(radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI), 1e-12);
     vr_scene_free(s);
 }
 
@@ -453,15 +582,27 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
     march m;
     double d[1] = {1};
     (void)state;
-    /* the floor below the blocker is dark; a point beside it is lit */
-    assert_rgb_near(shade_surface(ctx(s), &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
-    assert_true(shade_surface(ctx(s), &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     /* in-scattering at a point whose light is blocked is 0 */
     march_begin(&m, ctx(s), ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0);
     assert_true(march_span(&m));
     assert_int_equal(m.n, 1);
     assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
     assert_true(in_scattering(&m, d, v3(0.5, 1.5, 0), v3(0, 1, 0), 1, &rnd).x > 0);
+    vr_scene_free(s);
+}
+
+static void surfaces_should_be_dark_behind_an_opaque_blocker(void **state)
+{
+    vr_scene *s = scene_of("camera eye 0 5 0 target 0 0 0 up 0 0 -1\n"
+                           "light point position 0 2 0 intensity 8 8 8\n"
+                           "material white diffuse 0.5 0.5 0.5\n"
+                           "box min -10 -1 -10 max 10 0 10 material white\n"
+                           "sphere center 0 1 0 radius 0.2 material white\n");
+    rng rnd = rng_for_pixel(0, 0);
+    (void)state;
+    /* the floor below the blocker is dark; a point beside it is lit */
+    assert_rgb_near(shade_surface(ctx(s), &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
+    assert_true(shade_surface(ctx(s), &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
     vr_scene_free(s);
 }
 
@@ -480,7 +621,7 @@ static void radiance_should_add_attenuated_background(void **state)
 
 static void jitter_off_should_use_the_midpoint(void **state)
 {
-    vr_scene *s = scene_of(puff_scene);
+    vr_scene *s = scene_of(noise_scene);
     rng a = rng_for_pixel(1, 1), b = rng_for_pixel(99, 5);
     ray_terms T1, T2;
     (void)state;
@@ -489,7 +630,8 @@ static void jitter_off_should_use_the_midpoint(void **state)
     march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &a, &T1);
     march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &b, &T2);
     assert_true(T1.T_camera.x == T2.T_camera.x);  /* no random numbers involved */
-    assert_near(T1.T_camera.x, exp(-puff_tau(s, 0.3, 0.5)), 1e-14);
+    assert_true(T1.T_camera.x < 0.5);
+    assert_near(T1.T_camera.x, exp(-noise_tau(s, 0.3, 0.5)), 1e-14);
     vr_scene_free(s);
 }
 
@@ -523,14 +665,14 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
 
 static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **state)
 {
-    /* through a puff of sigma_t 6 (tau = 6.4), sample positions fixed; a
+    /* through a noise sphere of tau about 6, sample positions fixed; a
        shadow ray whose camera ray has T_camera = 0.05 left plays from
        T < 0.01 / 0.05 on: shorter, and unbiased all the same */
     vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nmarch shadow_step 0.05 jitter off\n"
-                           "medium m sigma_a 3 3 3 sigma_s 3 3 3 density puff\n"
+                           "medium m sigma_a 1.5 1.5 1.5 sigma_s 1.5 1.5 1.5 density noise scale 1.2 octaves 2 amplitude 0.8 seed 3\n"
                            "sphere center 0 0 0 radius 1 medium m\n");
     const int N = 100000;
-    const double T_camera[2] = {1, 0.05}, max_steps[2] = {32, 20};  /* of 40; about 30 and 19 */
+    const double T_camera[2] = {1, 0.05}, max_steps[2] = {38, 21};  /* of 40; about 36 and 18 */
     ray r = ray_of(-1.5, 0, 0, 1, 0, 0);
     double plain = exp(-optical_depth(ctx(s), r, 0, 4.5, 0.05, 0.5, NULL).x);
     int i, k;
@@ -895,6 +1037,24 @@ static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **sta
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
     assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
+    vr_scene_free(s);
+}
+
+static void puff_optical_depth_should_match_its_closed_form(void **state)
+{
+    /* a puff sphere of radius 1 and sigma_t 2: at distance b from the centre
+       the chord has half length h = sqrt(1 - b^2) and tau = 2 * 16 h^5 / 15 */
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\n"
+                           "medium m sigma_a 1 1 1 sigma_s 1 1 1 density puff\n"
+                           "sphere center 0 0 0 radius 1 medium m\n");
+    static const double b[] = {0, 0.3, 0.8};
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(b); i++) {
+        double h = sqrt(1 - b[i] * b[i]);
+        assert_near(optical_depth(ctx(s), ray_of(-5, b[i], 0, 1, 0, 0), 0, INFINITY, 0.001, 0.5, NULL).x,
+                    2 * 16 * pow(h, 5) / 15, 1e-6);
+    }
     vr_scene_free(s);
 }
 
@@ -1929,6 +2089,41 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     unlink(path);
 }
 
+static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void **state)
+{
+    /* a 3x4x5 grid, v = i + 3 j + 12 k at voxel (i, j, k), over the box
+       [-1, 5] x [0, 2] x [2, 12]: voxels 2 x 0.5 x 2 wide. Trilinear
+       interpolation gives a linear field back exactly: at x, the grid
+       coordinates g = (x - min) / (max - min) n - 1/2, clamped to [0, n - 1],
+       and v = g_x + 3 g_y + 12 g_z. */
+    static const double points[][3] = {{0.3, 0.6, 5.1}, {4.2, 1.7, 3.3}, {2, 1, 7}, {-0.9, 0.1, 11.9}, {1.1, 1.9, 2.2}};
+    float values[60];
+    int32_t size[3] = {3, 4, 5};
+    char path[128], scene[512];
+    vr_scene *s;
+    size_t i;
+    int a;
+    (void)state;
+    for (i = 0; i < 60; i++) values[i] = (float)(i % 3 + 3 * (i / 3 % 4) + 12 * (i / 12));
+    snprintf(path, sizeof path, "%s/linear.vol", tmpdir);
+    write_grid_file(path, "VOL", 3, 1, size, 1, values, 60);
+    snprintf(scene, sizeof scene, CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid %s\n"
+                                      "box min -1 0 2 max 5 2 12 medium m\n", path);
+    s = scene_of(scene);
+    for (i = 0; i < COUNT(points); i++) {
+        static const double lo[3] = {-1, 0, 2}, hi[3] = {5, 2, 12};
+        double expected = 0, weight[3] = {1, 3, 12};
+        for (a = 0; a < 3; a++) {
+            double g = (points[i][a] - lo[a]) / (hi[a] - lo[a]) * size[a] - 0.5;
+            expected += weight[a] * fmin(fmax(g, 0), size[a] - 1);
+        }
+        assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[i][0], points[i][1], points[i][2])),
+                    expected, 1e-9);
+    }
+    vr_scene_free(s);
+    unlink(path);
+}
+
 static void grid_files_should_round_trip_bit_for_bit(void **state)
 {
     char scene[128], out[128];
@@ -2338,13 +2533,17 @@ int main(int argc, char **argv)
         cmocka_unit_test(quadrature_error_should_shrink_with_the_step),
         cmocka_unit_test(jittered_quadrature_should_be_unbiased_over_xi),
         cmocka_unit_test(quadrature_transmittance_bias_should_shrink_with_the_step),
+        cmocka_unit_test(camera_transmittance_should_use_each_steps_length),
         cmocka_unit_test(ratio_tracking_should_be_unbiased),
         cmocka_unit_test(emission_absorption_should_match_closed_form),
         cmocka_unit_test(camera_inside_an_emitting_medium_should_see_its_closed_form),
+        cmocka_unit_test(emission_should_follow_the_density_of_overlapping_media),
         cmocka_unit_test(single_scattering_should_match_a_high_order_quadrature),
+        cmocka_unit_test(in_scattering_should_match_its_formula_at_a_point),
         cmocka_unit_test(lambertian_surface_should_match_closed_form),
         cmocka_unit_test(surface_inside_fog_should_be_attenuated_both_ways),
         cmocka_unit_test(opaque_blockers_should_cast_hard_shadows),
+        cmocka_unit_test(surfaces_should_be_dark_behind_an_opaque_blocker),
         cmocka_unit_test(radiance_should_add_attenuated_background),
         cmocka_unit_test(jitter_off_should_use_the_midpoint),
         cmocka_unit_test(russian_roulette_should_keep_the_camera_march_unbiased),
@@ -2363,6 +2562,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(ray_box_should_hit_from_outside_and_inside),
         cmocka_unit_test(surfaces_should_be_hit_from_inside_with_a_facing_normal),
         cmocka_unit_test(puff_should_be_one_at_the_centre_and_zero_at_the_boundary),
+        cmocka_unit_test(puff_optical_depth_should_match_its_closed_form),
         cmocka_unit_test(noise_density_should_be_smooth_nonnegative_and_seeded),
         cmocka_unit_test(fade_should_wear_the_noise_away_towards_the_boundary),
         cmocka_unit_test(camera_rays_should_follow_the_documented_convention),
@@ -2386,6 +2586,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(regression_should_catch_a_two_percent_change_of_sigma_s),
         cmocka_unit_test(bad_grid_files_should_be_refused_with_a_reason),
         cmocka_unit_test(grid_should_interpolate_between_voxel_centres),
+        cmocka_unit_test(grid_should_interpolate_a_grid_of_other_sizes_along_each_axis),
         cmocka_unit_test(grid_files_should_round_trip_bit_for_bit),
         cmocka_unit_test(constant_grid_should_render_like_the_homogeneous_medium),
         cmocka_unit_test(baked_grid_should_render_like_its_procedural_density),
