@@ -50,7 +50,7 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators
+.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check grade pictures doc-links estimators
 SHELL = /bin/bash
 
 all: volren
@@ -74,8 +74,9 @@ scenes/grids/%.vol: scenes/bake/%.scene volren
 	./volren bake $< $* 64 $@
 
 # The cmocka suite, and what every build of it links.
-SUITE = $(REFDEFS) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
-tests/test_volren: tests/test_volren.c volren.c volren.h | deps
+HIDDEN = $(if $(wildcard tests/hidden/tests.c),-DVR_HIDDEN_TESTS)
+SUITE = $(REFDEFS) $(HIDDEN) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
+tests/test_volren: tests/test_volren.c volren.c volren.h $(wildcard tests/hidden/*.c) | deps
 	$(CC) $(CFLAGS) $(SUITE)
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
@@ -151,6 +152,14 @@ LEVEL ?= guided
 FROM  ?= 1
 assignment:
 	tests/assignment.sh tree dist/assignment --level $(LEVEL) --from $(FROM)
+
+# Scores each assignment's tests, each in its own process (tests/grade.sh):
+# a table, and RESULTS (results.json) for Gradescope. STUDENT=FILE grades a
+# student's volren.c (its regions put into this one), ONLY="NAME..." only
+# the assignments named.
+RESULTS ?= results.json
+grade:
+	@tests/grade.sh $(if $(STUDENT),--student $(STUDENT)) $(if $(ONLY),--only "$(ONLY)") --results $(RESULTS)
 
 # Every stage at both levels builds without warnings, passes the tests of
 # the assignments solved and fails each test of the next one; the solution

@@ -172,9 +172,10 @@ run_test() { timeout 120 "$1" "$2" >/dev/null 2>&1; }
 #     warning (-Werror), the tests of assignments 1..k pass, and each test
 #     of assignment k + 1 fails;
 #  3. at both levels, the solution re-inserted into the student's file is
-#     volren.c at that level again, byte for byte.
+#     volren.c at that level again, byte for byte;
+#  4. make grade scores the stub tree of each level 0, and the solution in full.
 check() {
-  local work a t lvl k n names stage_of failed=0
+  local work a t lvl k n names stage_of total failed=0
   if ! grep -q '^ *STUB:' volren.c; then echo "volren.c holds no solutions (a student tree): nothing to check"; return 0; fi
   work=$(mktemp -d)
   trap 'rm -rf "$work"' RETURN
@@ -215,7 +216,13 @@ check() {
     reinsert "$work/student.c" volren.c "$work/back.c"
     cmp "$work/$lvl.c" "$work/back.c"
     echo "== 3. $lvl level: the solution re-inserted into the student's file is volren.c again, byte for byte"
+    tests/grade.sh --student "$work/student.c" --results "$work/stub.json" > /dev/null
+    grep -q '^  "score": 0,$' "$work/stub.json" || { echo "FAIL: make grade gives the $lvl stub tree points"; failed=1; }
   done
+  tests/grade.sh --results "$work/solution.json" > /dev/null
+  total=$(awk '!/^#/ && NF { s += $2 } END { print s }' "$list")
+  grep -q "^  \"score\": $total,\$" "$work/solution.json" || { echo "FAIL: make grade gives the solution less than $total"; failed=1; }
+  echo "== 4. make grade: the stub trees of both levels score 0, the solution $total of $total"
   [ "$failed" = 0 ]
 }
 

@@ -426,6 +426,13 @@ static void emission_should_follow_the_density_of_overlapping_media(void **state
    density_at()). Reference: Simpson's rule, the shadow ray's optical depth
    by a nested Simpson rule. */
 static const vr_scene *reference_scene;  /* NULL: d = 1 */
+
+/* Henyey-Greenstein, written out again so that no reference here rests on
+   the phase_hg() it tests. */
+static double hg_reference(double g, double cos_theta)
+{
+    return (1 - g * g) / (4 * PI * pow(1 + g * g + 2 * g * cos_theta, 1.5));
+}
 static double reference_density(int noise, vr_vec3 x)
 {
     if (!noise) return 1;
@@ -451,7 +458,7 @@ static double single_scattering_reference(int noise, double sigma_a, double sigm
         for (j = 0; j <= m; j++)
             tau_shadow += sigma_t * reference_density(noise, add(x, scale(w, l * j / m))) * simpson_weight(j, m) * l / m / 3;
         f = exp(-tau_view) * reference_density(noise, x) * sigma_s *
-            phase_hg(g, dot(v3(-1, 0, 0), w)) * I * exp(-tau_shadow) / (r * r);
+            hg_reference(g, dot(v3(-1, 0, 0), w)) * I * exp(-tau_shadow) / (r * r);
         sum += f * simpson_weight(i, n);
     }
     return sum * h / 3;
@@ -487,6 +494,7 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
                     ray_terms T;
                     mean += march_camera_ray(ctx(s), ray_of(-4, 0.3, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).y / K;
                 }
+                assert_true(expected > 1e-3);
                 assert_near(mean, expected, 2e-3 * expected);
                 vr_scene_free(s);
             }
@@ -528,10 +536,11 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         double r2 = dot(to_light, to_light);
         vr_vec3 tau = add(scale(v3(0.7, 0.8, 0.9), chord_to_exit(x, w_light, v3(0, 0, 0), 1)),
                           scale(v3s(0.4), chord_to_exit(x, w_light, v3(0.5, 0, 0), 1)));
-        f = add(scale(v3(0.5, 0.6, 0.7), d[0] * phase_hg(0.6, dot(w_camera, w_light))),
-                scale(v3(0.3, 0.3, 0.3), d[1] * phase_hg(-0.3, dot(w_camera, w_light))));
+        f = add(scale(v3(0.5, 0.6, 0.7), d[0] * hg_reference(0.6, dot(w_camera, w_light))),
+                scale(v3(0.3, 0.3, 0.3), d[1] * hg_reference(-0.3, dot(w_camera, w_light))));
         expected = add(expected, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
     }
+    assert_true(min3(expected) > 0.01);
     assert_rgb_near(in_scattering(&m, d, x, w_camera, 1, &rnd), expected, 1e-12);
     vr_scene_free(s);
 }
@@ -1037,6 +1046,15 @@ static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **sta
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
     assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
+    vr_scene_free(s);
+    /* a box away from the origin, half extents 2, 3, 4 about (1, 4, 6): off
+       its axes q = (0.5, 0.5, 0.25) gives (1 - 0.5625)^2; a corner, where
+       |q| > 1 (here 1.22), is 0 */
+    s = scene_of("camera eye 0 0 5 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
+                 "box min -1 1 2 max 3 7 10 medium m\n");
+    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2, 5.5, 7)), 0.4375 * 0.4375, 1e-15);
+    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2.6, 6.1, 7.2)), 0, 0);
+    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(0, 2.5, 5)), 0.4375 * 0.4375, 1e-15);
     vr_scene_free(s);
 }
 
@@ -2089,39 +2107,59 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     unlink(path);
 }
 
+/* Trilinear interpolation of v(i, j, k) = i^2 + 3 j^2 + 12 k^2 at grid
+   coordinates g: a sum of one function per axis, so per axis the linear
+   interpolation between voxels i0 = min(floor(g), n - 2) and i0 + 1 of
+   i^2, which is i0^2 + (2 i0 + 1) f with f = g - i0; g is clamped to
+   [0, n - 1], and an axis of one voxel contributes its value 0. */
+static double squares_interpolated(const double g[3], const int32_t size[3])
+{
+    static const double weight[3] = {1, 3, 12};
+    double sum = 0;
+    int a;
+    for (a = 0; a < 3; a++) {
+        double c = fmin(fmax(g[a], 0), size[a] - 1);
+        int i0 = size[a] > 1 ? (int)fmin(floor(c), size[a] - 2) : 0;
+        sum += weight[a] * (size[a] > 1 ? i0 * i0 + (2 * i0 + 1) * (c - i0) : 0);
+    }
+    return sum;
+}
+
 static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void **state)
 {
-    /* a 3x4x5 grid, v = i + 3 j + 12 k at voxel (i, j, k), over the box
-       [-1, 5] x [0, 2] x [2, 12]: voxels 2 x 0.5 x 2 wide. Trilinear
-       interpolation gives a linear field back exactly: at x, the grid
-       coordinates g = (x - min) / (max - min) n - 1/2, clamped to [0, n - 1],
-       and v = g_x + 3 g_y + 12 g_z. */
-    static const double points[][3] = {{0.3, 0.6, 5.1}, {4.2, 1.7, 3.3}, {2, 1, 7}, {-0.9, 0.1, 11.9}, {1.1, 1.9, 2.2}};
+    /* grids of 3x4x5 and 3x1x2 voxels over the box [-1, 5] x [0, 2] x [2, 12]
+       (voxels 2 x 0.5 x 2 wide for the first): at x the grid coordinates
+       are g = (x - min) / (max - min) n - 1/2 */
+    static const int32_t sizes[2][3] = {{3, 4, 5}, {3, 1, 2}};
+    static const double lo[3] = {-1, 0, 2}, hi[3] = {5, 2, 12};
+    static const double points[][3] = {{0.3, 0.6, 5.1}, {4.2, 1.7, 3.3}, {2, 1, 7}, {-0.9, 0.1, 11.9},
+                                       {1.1, 1.9, 2.2}, {3.7, 0.3, 9.4}, {5, 2, 12}};
     float values[60];
-    int32_t size[3] = {3, 4, 5};
     char path[128], scene[512];
-    vr_scene *s;
-    size_t i;
+    size_t i, p;
     int a;
     (void)state;
-    for (i = 0; i < 60; i++) values[i] = (float)(i % 3 + 3 * (i / 3 % 4) + 12 * (i / 12));
-    snprintf(path, sizeof path, "%s/linear.vol", tmpdir);
-    write_grid_file(path, "VOL", 3, 1, size, 1, values, 60);
-    snprintf(scene, sizeof scene, CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid %s\n"
-                                      "box min -1 0 2 max 5 2 12 medium m\n", path);
-    s = scene_of(scene);
-    for (i = 0; i < COUNT(points); i++) {
-        static const double lo[3] = {-1, 0, 2}, hi[3] = {5, 2, 12};
-        double expected = 0, weight[3] = {1, 3, 12};
-        for (a = 0; a < 3; a++) {
-            double g = (points[i][a] - lo[a]) / (hi[a] - lo[a]) * size[a] - 0.5;
-            expected += weight[a] * fmin(fmax(g, 0), size[a] - 1);
+    for (i = 0; i < COUNT(sizes); i++) {
+        const int32_t *n = sizes[i];
+        vr_scene *s;
+        for (p = 0; p < (size_t)(n[0] * n[1] * n[2]); p++) {
+            size_t x = p % n[0], y = p / n[0] % n[1], z = p / n[0] / n[1];
+            values[p] = (float)(x * x + 3 * y * y + 12 * z * z);
         }
-        assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[i][0], points[i][1], points[i][2])),
-                    expected, 1e-9);
+        snprintf(path, sizeof path, "%s/squares.vol", tmpdir);
+        write_grid_file(path, "VOL", 3, 1, n, 1, values, (size_t)(n[0] * n[1] * n[2]));
+        snprintf(scene, sizeof scene, CAM "medium m sigma_a 1 1 1 sigma_s 0 0 0 density grid %s\n"
+                                          "box min -1 0 2 max 5 2 12 medium m\n", path);
+        s = scene_of(scene);
+        for (p = 0; p < COUNT(points); p++) {
+            double g[3];
+            for (a = 0; a < 3; a++) g[a] = (points[p][a] - lo[a]) / (hi[a] - lo[a]) * n[a] - 0.5;
+            assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[p][0], points[p][1], points[p][2])),
+                        squares_interpolated(g, n), 1e-9);
+        }
+        vr_scene_free(s);
+        unlink(path);
     }
-    vr_scene_free(s);
-    unlink(path);
 }
 
 static void grid_files_should_round_trip_bit_for_bit(void **state)
@@ -2524,9 +2562,20 @@ static void signals_during_a_render_should_leave_the_old_image(void **state)
 
 /* ./tests/test_volren [PATTERN]: all tests, or those whose name matches
    the glob PATTERN (tests/assignment.sh runs one assignment's tests). */
+/* A lecturer's hidden tests (docs/assignments.md, "Hidden tests"): where
+   tests/hidden/tests.c exists, the Makefile defines VR_HIDDEN_TESTS and
+   that file is compiled in here; it defines its tests and HIDDEN_TESTS,
+   their list of cmocka_unit_test() entries. make assignment never copies it. */
+#ifdef VR_HIDDEN_TESTS
+#include "hidden/tests.c"
+#else
+#define HIDDEN_TESTS
+#endif
+
 int main(int argc, char **argv)
 {
     const struct CMUnitTest tests[] = {
+        HIDDEN_TESTS
         cmocka_unit_test(transmittance_should_match_beer_lambert_for_any_step),
         cmocka_unit_test(transmittance_of_an_empty_segment_should_be_one),
         cmocka_unit_test(overlapping_media_should_add_their_coefficients),

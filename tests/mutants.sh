@@ -1,0 +1,169 @@
+#!/usr/bin/env bash
+# Mutation testing of the assignments (docs/assignments.md, "Wrong solutions
+# the tests catch"): plausible wrong solutions, made from each region's own
+# solution line by line, one change at a time:
+#
+#   flip    a binary operator: + and -, * and /, < and <=, > and >=, == and !=
+#   negate  a unary minus dropped
+#   vector  add() for sub() and back, max2() for min2() and back
+#   drop    a term or a factor: add(a, b), mul(a, b) or scale(a, k) becomes
+#           one of its arguments; a statement deleted
+#   const   a number changed: 0 -> 1, 1 -> 2, n -> n + 1
+#   swap    a name for its neighbour: m.dz for m.step (dt), .x for .z,
+#           i0 for i1, o->min for o->max, sigma_s for sigma_a, d[k] for 1, ...
+#
+# Each mutant replaces its line in volren.c (at one level, the other regions
+# solved), builds the suite and runs the region's own tests
+# (tests/assignments.txt), each in its own process with a timeout. A mutant
+# is caught when one of them fails; one that does not compile is stillborn
+# and not counted. Survivors are listed: each is either equivalent to the
+# solution (no input can tell them apart) or a gap in the tests.
+#
+# usage: tests/mutants.sh [--level guided|full] [--jobs N] [ASSIGNMENT...]
+#        (all assignments by default; prints a table and the survivors,
+#        and keeps them in mutants.txt)
+set -euo pipefail
+lvl=guided jobs=2 names=""
+while [ $# -gt 0 ]; do
+  case $1 in
+    --level) lvl=$2; shift 2 ;;
+    --jobs) jobs=$2; shift 2 ;;
+    *) names="$names $1"; shift ;;
+  esac
+done
+list=tests/assignments.txt
+work=$(mktemp -d /tmp/volren-mutants-XXXXXX)
+trap 'rm -rf "$work"' EXIT
+tests/assignment.sh level "$lvl" volren.c "$work/volren.c"
+[ -n "${names// /}" ] || names=$(awk '!/^#/ && NF && !seen[$1]++ { print $1 }' "$list" | xargs)
+
+# generate FILE NAMES: one mutant a line, "number<TAB>region<TAB>operator<TAB>the line mutated",
+# from the code lines of the regions NAMES (comments and braces skipped).
+generate() {
+  awk -v names=" $2 " '
+    function emit(op, text) { if (text != $0 && !((NR, text) in done)) { done[NR, text] = 1; printf "%d\t%s\t%s\t%s\n", NR, region, op, text } }
+    # every occurrence of the literal string a, in turn, replaced by b
+    function each(op, a, b,    i, from) {
+      from = 1
+      while ((i = index(substr($0, from), a)) > 0) {
+        i += from - 1
+        emit(op, substr($0, 1, i - 1) b substr($0, i + length(a)))
+        from = i + length(a)
+      }
+    }
+    # the end of the call whose "(" is at position open: the position of
+    # its ")" and, in comma, that of its first top-level comma
+    function call_end(open,    depth, i, c) {
+      depth = 0; comma = 0
+      for (i = open; i <= length($0); i++) {
+        c = substr($0, i, 1)
+        if (c == "(") depth++
+        else if (c == ")") { if (--depth == 0) return i }
+        else if (c == "," && depth == 1 && !comma) comma = i
+      }
+      return 0
+    }
+    # drop: each call of f(a, b) replaced by a, and (both) by b
+    function drop_args(f, both,    from, i, open, shut, a, b) {
+      from = 1
+      while ((i = index(substr($0, from), f "(")) > 0) {
+        i += from - 1
+        from = i + length(f) + 1
+        if (i > 1 && substr($0, i - 1, 1) ~ /[A-Za-z_0-9]/) continue  # a longer name
+        open = i + length(f)
+        shut = call_end(open)
+        if (shut && comma) {
+          a = substr($0, open + 1, comma - open - 1)
+          b = substr($0, comma + 1, shut - comma - 1); sub(/^ /, "", b)
+          emit("drop", substr($0, 1, i - 1) a substr($0, shut + 1))
+          if (both) emit("drop", substr($0, 1, i - 1) b substr($0, shut + 1))
+        }
+      }
+    }
+    # negate: each unary minus, after "(", "," or " ", dropped
+    function negations(    i, c) {
+      for (i = 2; i < length($0); i++)
+        if (substr($0, i, 1) == "-" && substr($0, i - 1, 1) ~ /[(, ]/ && substr($0, i + 1, 1) ~ /[A-Za-z0-9_(]/)
+          emit("negate", substr($0, 1, i - 1) substr($0, i + 1))
+    }
+    function numbers(    s, from, i, n, m, repl) {
+      from = 1
+      while (match(substr($0, from), /[0-9]+(\.[0-9]+)?/)) {
+        i = from + RSTART - 1; n = substr($0, i, RLENGTH)
+        if (i > 1 && substr($0, i - 1, 1) ~ /[A-Za-z_0-9.]/) { from = i + RLENGTH; continue }  # in a name: i0, v3s
+        m = n + 0
+        repl = m == 0 ? "1" : m == 1 ? "2" : (m + 1) ""
+        if (n ~ /\./ && repl !~ /\./) repl = repl ".0"
+        emit("const", substr($0, 1, i - 1) repl substr($0, i + RLENGTH))
+        from = i + RLENGTH
+      }
+    }
+    /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/ { region = $4; inside = index(names, " " region " ") > 0; head = 1 }
+    inside && head { if ($0 ~ /\*\/[ \t]*$/) head = 0; next }
+    /^[ \t]*\/\* SOLUTION END \*\// { inside = 0; next }
+    !inside { next }
+    /^[ \t]*(\/\*|\*|$|[{}][ \t]*$)/ { next }  # comments, blank lines, lone braces
+    /^[ \t]*#/ { next }
+    {
+      each("flip", " + ", " - "); each("flip", " - ", " + ")
+      each("flip", " * ", " / "); each("flip", " / ", " * ")
+      each("flip", " < ", " <= "); each("flip", " <= ", " < ")
+      each("flip", " > ", " >= "); each("flip", " >= ", " > ")
+      each("flip", " == ", " != "); each("flip", " != ", " == ")
+      negations()
+      each("vector", "add(", "sub("); each("vector", "sub(", "add(")
+      each("vector", "max2(", "min2("); each("vector", "min2(", "max2(")
+      drop_args("add", 1); drop_args("mul", 1); drop_args("scale", 0)
+      each("swap", "m.dz", "m.step"); each("swap", "m->dz", "m->step"); each("swap", ", dz)", ", 1)")
+      each("swap", ".x", ".z"); each("swap", ".z", ".x"); each("swap", ".y", ".x")
+      each("swap", "i0[", "i1["); each("swap", "i1[", "i0[")
+      each("swap", "[0]", "[2]"); each("swap", "[2]", "[0]"); each("swap", "[1]", "[0]")
+      each("swap", "o->min", "o->max"); each("swap", "o->max", "o->min")
+      each("swap", "sigma_s", "sigma_a"); each("swap", "d[k]", "1")
+      each("swap", "w_camera", "scale(w_camera, -1)"); each("swap", "T_camera, rnd", "1, rnd")
+      each("swap", "nx,", "nxy,"); each("swap", "* nx", "* nxy")
+      numbers()
+      if ($0 ~ /;[ \t]*$/ && $0 !~ /^[ \t]*(return|(const )?(double|int|long|size_t|vr_vec3|ray|march|float)[ \t])/) emit("drop", "")
+    }
+  ' "$1"
+}
+
+generate "$work/volren.c" "$names" > "$work/all.tsv"
+total=$(wc -l < "$work/all.tsv")
+echo "== $total mutants of the $lvl level's regions ($names), $jobs at a time"
+
+# one N: build mutant N (line N of all.tsv) and run its region's tests
+one() {
+  local n=$1 line region op text dir t verdict=survived
+  IFS=$'\t' read -r line region op text < <(sed -n "${n}p" "$work/all.tsv")
+  dir="$work/m$n"
+  mkdir -p "$dir/tests"
+  cp Makefile volren.h "$dir/" && cp tests/*.c tests/*.h tests/deps.sh "$dir/tests/"
+  awk -v n="$line" -v text="$text" 'NR == n { if (text != "") print text; next } { print }' "$work/volren.c" > "$dir/volren.c"
+  if ! make -s -C "$dir" OPT="-O1 -ffp-contract=off" OPENMP=0 tests/test_volren >/dev/null 2>&1; then
+    verdict=stillborn
+  else
+    for t in $(awk -v a="$region" '$1 == a { print $3 }' "$list"); do
+      if ! timeout 60 "$dir/tests/test_volren" "$t" >/dev/null 2>&1; then verdict="caught by $t"; break; fi
+    done
+  fi
+  rm -rf "$dir"
+  printf '%s\t%s\t%s\t%s\t%s\n' "$region" "$line" "$op" "$verdict" "$text"
+}
+export -f one
+export work list
+seq 1 "$total" | xargs -P "$jobs" -I{} bash -c 'one {}' > "$work/results.tsv"
+sort -t$'\t' -k1,1 -k2,2n "$work/results.tsv" > mutants.txt
+
+awk -F'\t' '
+  { n[$1]++; if ($4 == "stillborn") still[$1]++; else if ($4 == "survived") surv[$1]++; else caught[$1]++
+    if (!($1 in order)) { order[$1] = ++k; name[k] = $1 } }
+  END {
+    printf "%-14s %7s %9s %7s %8s %6s\n", "assignment", "mutants", "stillborn", "caught", "survived", "score"
+    for (i = 1; i <= k; i++) { a = name[i]; live = caught[a] + surv[a]
+      printf "%-14s %7d %9d %7d %8d %5.1f%%\n", a, n[a], still[a], caught[a], surv[a], live ? 100 * caught[a] / live : 100
+      T += n[a]; S += still[a]; C += caught[a]; U += surv[a] }
+    printf "%-14s %7d %9d %7d %8d %5.1f%%\n", "all", T, S, C, U, C + U ? 100 * C / (C + U) : 100
+  }' mutants.txt
+echo "== the survivors (volren.c at the $lvl level, line: operator: the line mutated)"
+awk -F'\t' '$4 == "survived" { t = $5; sub(/^[ \t]+/, "", t); printf "%s %s: %s: %s\n", $1, $2, $3, t == "" ? "(line deleted)" : t }' mutants.txt
