@@ -2,7 +2,8 @@
 # tests/doc-links.sh [--fix] - keeps the docs' links to functions of volren.c
 # pointing at the right lines.
 #
-# A link of the form [`NAME()`](../volren.c#LA-LB) in docs/*.md names the
+# A link of the form [`NAME()`](../volren.c#LA-LB) in docs/*.md (and
+# [`NAME()`](../../volren.c#LA-LB) in docs/*/*.md) names the
 # function NAME and its line range A-B in volren.c: from the line where its
 # definition starts (a line at column 0 such as `static double phase_hg(`,
 # not a prototype ending in `;`) through its closing line, the first line
@@ -29,7 +30,7 @@ cd "$(dirname "$0")/.."
 SRC=volren.c
 [ -f "$SRC" ] || { echo "doc-links: no $SRC in $(pwd)" >&2; exit 1; }
 shopt -s nullglob
-docs=(docs/*.md)
+docs=(docs/*.md docs/*/*.md)
 [ ${#docs[@]} -gt 0 ] || { echo "doc-links: no docs/*.md in $(pwd)" >&2; exit 1; }
 
 work=$(mktemp -d "${TMPDIR:-/tmp}/volren-doc-links.XXXXXX")
@@ -99,14 +100,20 @@ status=0
 stale_total=0
 unfixable_total=0
 for doc in "${docs[@]}"; do
-    awk -v doc="$doc" -v fix="$fix" -v fixed="$work/fixed" -v src="$SRC" '
+    up=../
+    case $doc in docs/*/*) up=../../ ;; esac
+    awk -v doc="$doc" -v fix="$fix" -v fixed="$work/fixed" -v src="$up$SRC" '
+    BEGIN {
+        up = src; gsub(/\./, "\\.", up)  # the path as a regular expression
+        form = "\\[`[A-Za-z_][A-Za-z0-9_]*\\(\\)`\\]\\(" up "#L[0-9]+-L[0-9]+\\)"
+    }
     FNR == NR { first[$1] = $2; last[$1] = $3; next }
     {
         line = $0
         rest = line
         new = ""
         # the exact form: [`NAME()`](../volren.c#LA-LB)
-        while (match(rest, /\[`[A-Za-z_][A-Za-z0-9_]*\(\)`\]\(\.\.\/volren\.c#L[0-9]+-L[0-9]+\)/)) {
+        while (match(rest, form)) {
             link = substr(rest, RSTART, RLENGTH)
             before = substr(rest, 1, RSTART - 1)
             rest = substr(rest, RSTART + RLENGTH)
@@ -117,14 +124,14 @@ for doc in "${docs[@]}"; do
             a = substr(range, 1, index(range, "-") - 1)
             b = substr(range, index(range, "-L") + 2)
             if (!(name in first)) {
-                printf "%s:%d: [`%s()`](../%s#L%s-L%s): no function %s() in %s (defined at column 0, closed by a line \"}\"); correct the name by hand\n", \
+                printf "%s:%d: [`%s()`](%s#L%s-L%s): no function %s() in %s (defined at column 0, closed by a line \"}\"); correct the name by hand\n", \
                     doc, FNR, name, src, a, b, name, src
                 unknown++
             } else if (a + 0 != first[name] || b + 0 != last[name]) {
                 if (!fix)
-                    printf "%s:%d: [`%s()`](../%s#L%s-L%s) is stale: %s() is lines %d-%d of %s now\n", \
+                    printf "%s:%d: [`%s()`](%s#L%s-L%s) is stale: %s() is lines %d-%d of %s now\n", \
                         doc, FNR, name, src, a, b, name, first[name], last[name], src
-                link = "[`" name "()`](../" src "#L" first[name] "-L" last[name] ")"
+                link = "[`" name "()`](" src "#L" first[name] "-L" last[name] ")"
                 stale++
             }
             new = new before link
@@ -132,9 +139,9 @@ for doc in "${docs[@]}"; do
         new = new rest
         # anything else that points into volren.c by line number cannot be kept current
         probe = new
-        gsub(/\[`[A-Za-z_][A-Za-z0-9_]*\(\)`\]\(\.\.\/volren\.c#L[0-9]+-L[0-9]+\)/, "", probe)
+        gsub(form, "", probe)
         if (index(probe, "volren.c#L")) {
-            printf "%s:%d: a link to volren.c#L... that is not of the form [`NAME()`](../%s#LA-LB); write it so\n", \
+            printf "%s:%d: a link to volren.c#L... that is not of the form [`NAME()`](%s#LA-LB); write it so\n", \
                 doc, FNR, src
             malformed++
         }
@@ -169,7 +176,7 @@ if [ "$unfixable_total" -gt 0 ]; then
     status=1
 fi
 if [ "$status" = 0 ] && [ "$fix" = 0 ]; then
-    n=$(cat "${docs[@]}" | grep -o '\[`[A-Za-z_][A-Za-z0-9_]*()`\](\.\./volren\.c#L[0-9]*-L[0-9]*)' | wc -l)
-    echo "doc-links: all $n links to functions of $SRC in docs/*.md are current"
+    n=$(cat "${docs[@]}" | grep -o '\[`[A-Za-z_][A-Za-z0-9_]*()`\](\(\.\./\)*volren\.c#L[0-9]*-L[0-9]*)' | wc -l)
+    echo "doc-links: all $n links to functions of $SRC in docs/ are current"
 fi
 exit "$status"
