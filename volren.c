@@ -1564,6 +1564,333 @@ fail:
     return NULL;
 }
 
+/* ======================================================================
+   >>path  The volumetric path tracer (integrator path; docs/theory.md,
+   "12. Multiple scattering: the path tracer"), beside the lecture's
+   march: light that scattered up to max_depth times, in media and on
+   surfaces, where the march has light that scattered once.
+     free flights: delta tracking against each span's majorant (the
+       majorants of >>ratio, the spans of Part I's march_span);
+     chromatic media: spectral tracking (Kutz et al. 2017);
+     directions: Henyey-Greenstein and the cosine, each by exact inversion;
+     next-event estimation to every point light at every vertex, shadow
+       rays by ratio tracking (>>ratio) and exact visibility through surfaces;
+     Russian roulette on the path throughput (>>roulette).
+   Hooked in at one place: render_pixel (Part III) takes path_terms where
+   the scene says 'integrator path', radiance_terms (Part I) otherwise.
+   ====================================================================== */
+
+/* Two unit vectors u, v that make (u, v, n) a right-handed orthonormal
+   frame around the unit vector n (Duff et al. 2017, "Building an
+   orthonormal basis, revisited"): no division by a small number, and
+   continuous everywhere but where n.z changes sign. */
+static void frame_of(vr_vec3 n, vr_vec3 *u, vr_vec3 *v)
+{
+    double sign = n.z >= 0 ? 1.0 : -1.0;
+    double a = -1.0 / (sign + n.z), b = n.x * n.y * a;
+    *u = v3(1 + sign * n.x * n.x * a, sign * b, -sign * n.x);
+    *v = v3(b, sign + n.y * n.y * a, -n.y);
+}
+
+/* The unit direction at angle theta from the unit vector n and at
+   azimuth phi around it:  cos_theta n + sin_theta (cos phi u + sin phi v). */
+static vr_vec3 direction_around(vr_vec3 n, double cos_theta, double phi)
+{
+    vr_vec3 u, v;
+    double sin_theta = sqrt(max2(0, 1 - cos_theta * cos_theta));  /* rounding can give |cos| > 1 */
+    frame_of(n, &u, &v);
+    return add(scale(n, cos_theta), add(scale(u, sin_theta * cos(phi)), scale(v, sin_theta * sin(phi))));
+}
+
+/* Henyey-Greenstein by exact inversion (docs/theory.md, "Sampling
+   Henyey-Greenstein"). The cosine mu of the deflection angle (mu = 1:
+   straight on; mu = -cos_theta of >>phase) has the density and distribution
+     p(mu) = (1 - g^2) / (2 (1 + g^2 - 2 g mu)^(3/2))
+     P(mu) = (1 - g^2) / (2 g) (1 / sqrt(1 + g^2 - 2 g mu) - 1 / (1 + g))
+   and P(mu) = xi solves to
+     mu = (1 + g^2 - ((1 - g^2) / (1 - g + 2 g xi))^2) / (2 g)
+   Multiplied out with c = 2 xi - 1 and a = 1 + g c, the same is
+     mu = (2 c (1 + g^2) + g (3 + c^2) + g^3 (c^2 - 1)) / (2 a^2)
+   which needs no division by g: at g = 0 it is mu = c, uniform (isotropic). */
+static double hg_sample_mu(double g, double xi)
+{
+    /* SOLUTION BEGIN hg_sampling
+       TODO (docs/theory.md, "Sampling Henyey-Greenstein"): mu above, of
+       xi in [0, 1), for every g in (-1, 1), g = 0 included, clamped to
+       [-1, 1] against rounding. The stub's mu = 1 never deflects the path.
+       STUB: (void)g; (void)xi;
+       STUB: return 1; */
+    double c = 2 * xi - 1, a = 1 + g * c;
+    double mu = (2 * c * (1 + g * g) + g * (3 + c * c) + g * g * g * (c * c - 1)) / (2 * a * a);
+    return mu < -1 ? -1 : mu > 1 ? 1 : mu;
+    /* SOLUTION END */
+}
+
+/* A direction w_light for the light that scatters towards w_camera at a
+   medium vertex, drawn with the density f_p(w_camera, w_light) of
+   Henyey-Greenstein: the deflection mu from hg_sample_mu about the
+   direction of travel -w_camera, the azimuth phi = 2 pi xi2 uniform. */
+static vr_vec3 hg_sample(double g, vr_vec3 w_camera, double xi1, double xi2)
+{
+    return direction_around(scale(w_camera, -1), hg_sample_mu(g, xi1), 2 * PI * xi2);
+}
+
+/* What the path tracer weights a sampled direction by, f_p, and the
+   density it draws it with, pdf: both phase_hg, so f_p / pdf = 1 and a
+   medium vertex leaves the throughput as it is
+   (hg_sampling_should_follow_its_pdf checks the draws against hg_pdf). */
+static double hg_eval(double g, vr_vec3 w_camera, vr_vec3 w_light) { return phase_hg(g, dot(w_camera, w_light)); }
+static double hg_pdf(double g, vr_vec3 w_camera, vr_vec3 w_light) { return phase_hg(g, dot(w_camera, w_light)); }
+
+/* Cosine-weighted directions about the unit normal n (docs/theory.md,
+   "Lambertian bounces"): pdf = cos_theta / pi, whose distribution in theta
+   is sin^2 theta, so cos_theta = sqrt(1 - xi1), phi = 2 pi xi2. The
+   Lambertian BRDF albedo / pi times cos_theta over the pdf is the albedo. */
+static vr_vec3 cosine_sample(vr_vec3 n, double xi1, double xi2)
+{
+    return direction_around(n, sqrt(1 - xi1), 2 * PI * xi2);
+}
+
+/* The majorant of a free flight through the march's span: span_majorant
+   (>>ratio), raised where the span emits to PATH_EMISSION_COLLISIONS
+   tentative collisions along it. Emission is counted at the tentative
+   collisions, so a span that emits but hardly attenuates would otherwise
+   show none; any sigma_bar >= sigma_t is a majorant, the extra collisions
+   are null. */
+#define PATH_EMISSION_COLLISIONS 4
+static double flight_majorant(const march *m)
+{
+    double sigma_bar = span_majorant(m);
+    int k, emits = 0;
+    for (k = 0; k < m->n; k++) emits |= max3(m->medium[k]->emission) > 0;
+    return emits ? max2(sigma_bar, PATH_EMISSION_COLLISIONS / (m->end - m->a)) : sigma_bar;
+}
+
+/* What a tentative collision turns out to be: medium k >= 0 scatters, or these. */
+#define COLLISION_NULL     (-1)  /* nothing there: the flight goes on */
+#define COLLISION_ABSORBED (-2)  /* the path ends */
+
+/* The collision decision of delta tracking at a tentative collision x
+   (docs/theory.md, "Delta tracking"), for chromatic media by spectral
+   tracking (Kutz et al. 2017) with its history-aware probabilities: with
+   sigma_n = sigma_bar - sigma_t the null coefficient,
+     P_a ~ max(beta sigma_a),  P_s,k ~ max(beta d_k sigma_s,k),  P_n ~ max(beta sigma_n)
+   normalized to sum 1 (max over the channels); event e happens with P_e,
+   and then beta *= sigma_e / (sigma_bar P_e), channel by channel, which
+   keeps every channel's estimate unbiased. In grey media (and for a grey
+   beta) P_e = sigma_e / sigma_bar and the weight is 1: plain delta
+   tracking. Absorption ends the path: nothing it carries is lost, as
+   emission is counted at every tentative collision before this decision.
+   xi is uniform in [0, 1); d holds the span's densities at x. */
+static int collision_event(const march *m, const double *d, vr_vec3 sigma_t, double sigma_bar,
+                           vr_vec3 *beta, double xi)
+{
+    /* SOLUTION BEGIN delta_tracking
+       TODO (docs/theory.md, "Delta tracking"): the decision above. Sum the
+       span's media's d[k] m->medium[k]->sigma_a into sigma_a, compute the
+       P's (P_s, k for each medium k < m->n), draw the event with xi times
+       their sum, update *beta, return it. Absorbed where the sum is 0. The
+       stub's "always null" makes every medium transparent to the paths.
+       STUB: (void)m; (void)d; (void)sigma_t; (void)sigma_bar; (void)beta; (void)xi;
+       STUB: return COLLISION_NULL; */
+    vr_vec3 sigma_a = v3s(0), sigma_n;
+    double P_s[VR_MAX_OBJECTS], P_a, P_n, total;
+    int k;
+    for (k = 0; k < m->n; k++) sigma_a = add(sigma_a, scale(m->medium[k]->sigma_a, d[k]));
+    sigma_n = sub(v3s(sigma_bar), sigma_t);
+    sigma_n = v3(max2(sigma_n.x, 0), max2(sigma_n.y, 0), max2(sigma_n.z, 0));  /* rounding; sigma_bar >= sigma_t */
+    P_a = max3(mul(*beta, sigma_a));
+    P_n = max3(mul(*beta, sigma_n));
+    total = P_a + P_n;
+    for (k = 0; k < m->n; k++) total += P_s[k] = d[k] * max3(mul(*beta, m->medium[k]->sigma_s));
+    if (!(total > 0)) return COLLISION_ABSORBED;  /* beta = 0: the path carries nothing */
+    xi *= total;
+    if (xi < P_a) return COLLISION_ABSORBED;
+    xi -= P_a;
+    for (k = 0; k < m->n; k++) {
+        if (xi < P_s[k]) {
+            *beta = scale(mul(*beta, scale(m->medium[k]->sigma_s, d[k])), total / (sigma_bar * P_s[k]));
+            return k;
+        }
+        xi -= P_s[k];
+    }
+    if (!(P_n > 0)) return COLLISION_ABSORBED;  /* xi past the sum by rounding, with no null part */
+    *beta = scale(mul(*beta, sigma_n), total / (sigma_bar * P_n));
+    return COLLISION_NULL;
+    /* SOLUTION END */
+}
+
+/* How a free flight ends. */
+enum { FLIGHT_LEAVES, FLIGHT_SCATTERS, FLIGHT_ABSORBED };
+
+/* A free flight along r from 0 to t_max (a surface, or infinity) by delta
+   tracking (Woodcock et al. 1965; docs/theory.md, "Delta tracking"): in
+   each span of media (march_span), tentative collisions at the events of
+   a Poisson process of rate sigma_bar >= sigma_t,
+     t += -log(1 - xi) / sigma_bar,
+   decided by collision_event. The first real collision is distributed as
+   sigma_t(t) T(0, t), as if sampled from the transmittance itself. At
+   every tentative collision the emission e(x) / sigma_bar is added, times
+   beta, to *L_e: in expectation integral T(0, t) e(t) dt, the march's L_e.
+   Returns how the flight ended; a collision's ray parameter goes to *t_hit
+   and a scattering medium's g to *g; *collisions counts the tentative ones. */
+static int free_flight(render_context *ctx, ray r, double t_max, vr_vec3 *beta, vr_vec3 *L_e,
+                       rng *rnd, double *t_hit, double *g, long *collisions)
+{
+    march m;
+    double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the collision */
+    march_begin(&m, ctx, r, 0, t_max, 0, 0, 1);
+    while (march_span(&m)) {
+        double sigma_bar = flight_majorant(&m), t = m.a;
+        if (!(sigma_bar > 0)) continue;  /* nothing here attenuates or emits */
+        for (;;) {
+            vr_vec3 sigma_t;
+            int event;
+            t -= log(1 - rng_uniform(rnd)) / sigma_bar;
+            if (t >= m.end) break;  /* on into the next span: the process has no memory */
+            (*collisions)++;
+            sigma_t = extinction_at(&m, ray_at(r, t), d);
+            *L_e = add(*L_e, mul(*beta, scale(emission_at(&m, d), 1 / sigma_bar)));
+            event = collision_event(&m, d, sigma_t, sigma_bar, beta, rng_uniform(rnd));
+            if (event == COLLISION_NULL) continue;
+            *t_hit = t;
+            if (event == COLLISION_ABSORBED) return FLIGHT_ABSORBED;
+            *g = m.medium[event]->g;
+            return FLIGHT_SCATTERS;
+        }
+    }
+    return FLIGHT_LEAVES;
+}
+
+/* The light of a point light of the given intensity at distance dist
+   along unit w_light from x, arriving at x:  I T_shadow / r^2, with
+   r^2 at least LIGHT_MIN_DISTANCE^2. T_shadow is 0 behind a surface
+   (light_blocked: exact), else ratio tracking (>>ratio: unbiased), with
+   the roulette of a shadow ray whose light reaches the camera times
+   weight in (0, 1]. */
+static vr_vec3 light_arriving(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist, vr_vec3 intensity,
+                              double weight, rng *rnd)
+{
+    double r = max2(dist, LIGHT_MIN_DISTANCE);
+    roulette rr;
+    ray shadow;
+    ctx->stats.shadow_rays++;
+    if (light_blocked(ctx->scene, x, w_light, dist)) return v3s(0);
+    shadow.origin = x;
+    shadow.dir = w_light;
+    rr = roulette_of(rnd, weight);
+    return mul(scale(intensity, 1 / (r * r)), ratio_tracking(ctx, shadow, 0, dist, &rr));
+}
+
+/* Next-event estimation at a medium vertex x (docs/theory.md, "Next-event
+   estimation"): the light that the point lights send straight to x and
+   that x scatters towards w_camera,
+     L_direct = sum_lights f_p(w_camera, w_light) I T_shadow / r^2
+   (the vertex's sigma_s / sigma_bar is in the path's throughput already). */
+static vr_vec3 light_at_medium(render_context *ctx, vr_vec3 x, vr_vec3 w_camera, double g, double weight,
+                               rng *rnd)
+{
+    const vr_scene *s = ctx->scene;
+    vr_vec3 sum = v3s(0);
+    int i;
+    for (i = 0; i < s->n_lights; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, x), w_light;
+        double dist = length(to_light);
+        if (dist == 0) continue;  /* no direction to a light exactly here */
+        w_light = scale(to_light, 1 / dist);
+        sum = add(sum, scale(light_arriving(ctx, x, w_light, dist, s->lights[i].intensity, weight, rnd),
+                             hg_eval(g, w_camera, w_light)));
+    }
+    return sum;
+}
+
+/* Next-event estimation at a Lambertian surface vertex, as shade_surface:
+     L_direct = albedo / pi sum_lights I max(0, cos_theta) T_shadow / r^2 */
+static vr_vec3 light_at_surface(render_context *ctx, const hit *h, vr_vec3 albedo, double weight, rng *rnd)
+{
+    const vr_scene *s = ctx->scene;
+    vr_vec3 sum = v3s(0);
+    int i;
+    for (i = 0; i < s->n_lights; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, h->point), w_light;
+        double dist = length(to_light), cos_theta;
+        if (dist == 0) continue;
+        w_light = scale(to_light, 1 / dist);
+        cos_theta = dot(h->normal, w_light);
+        if (cos_theta <= 0) continue;  /* the light is behind the surface */
+        sum = add(sum, scale(light_arriving(ctx, h->point, w_light, dist, s->lights[i].intensity, weight, rnd),
+                             cos_theta));
+    }
+    return scale(mul(albedo, sum), 1 / PI);
+}
+
+/* One path from the camera along r (docs/theory.md, "12. Multiple
+   scattering"): with beta the path throughput (1 at the camera),
+     L = sum over flights of beta e(x) / sigma_bar at each tentative collision
+       + sum over scattering vertices of beta L_direct (next-event estimation)
+       + beta background, where the path leaves the scene,
+   for up to max_depth scattering vertices, medium or surface. After the
+   last one the path flies once more, for the emission and background that
+   light scattered max_depth times brings. Escaped rays see the background,
+   so here it also lights the scene: a uniform environment (the march
+   lights with the point lights alone). Returns L; *t receives its terms as
+   ray_terms: emission and background seen before any scattering; scattering
+   or surface, all that scattered first in a medium or on a surface;
+   T_camera, the throughput with which the camera ray left or reached a
+   surface (delta tracking's estimate of its transmittance, 0 after a
+   collision); tau 0; steps, the path's tentative collisions. */
+static vr_vec3 path_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
+{
+    const vr_scene *s = ctx->scene;
+    vr_vec3 beta = v3s(1), *after_first = NULL;  /* the term that the light after the first vertex goes to */
+    roulette rr = roulette_of(rnd, 1);
+    long collisions = 0;
+    int depth = 0;  /* scattering vertices so far */
+    t->surface = t->background = t->emission = t->scattering = t->tau = t->T_camera = v3s(0);
+    for (;;) {
+        hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
+        int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h), end;
+        vr_vec3 L_e = v3s(0), w_camera = scale(r.dir, -1), x;
+        double t_hit = 0, g = 0, weight;
+        end = free_flight(ctx, r, on_surface ? h.t : INFINITY, &beta, &L_e, rnd, &t_hit, &g, &collisions);
+        if (depth == 0) {
+            t->emission = L_e;
+            if (end == FLIGHT_LEAVES) t->T_camera = beta;
+        } else {
+            *after_first = add(*after_first, L_e);
+        }
+        if (end == FLIGHT_ABSORBED) break;
+        if (end == FLIGHT_LEAVES && !on_surface) {
+            vr_vec3 *into = depth == 0 ? &t->background : after_first;
+            *into = add(*into, mul(beta, s->background));
+            break;
+        }
+        if (depth == s->integrator.max_depth) break;  /* no more scattering events */
+        depth++;
+        ctx->stats.path_vertices++;
+        weight = min2(1, max3(beta));  /* what a shadow ray's light counts for, for its roulette */
+        if (end == FLIGHT_SCATTERS) {
+            if (!after_first) after_first = &t->scattering;
+            x = ray_at(r, t_hit);
+            *after_first = add(*after_first, mul(beta, light_at_medium(ctx, x, w_camera, g, weight, rnd)));
+            r.dir = hg_sample(g, w_camera, rng_uniform(rnd), rng_uniform(rnd));
+            beta = scale(beta, hg_eval(g, w_camera, r.dir) / hg_pdf(g, w_camera, r.dir));  /* f_p / pdf: 1 exactly */
+        } else {
+            vr_vec3 albedo = s->materials[s->objects[h.object].material].albedo;
+            if (!after_first) after_first = &t->surface;
+            x = h.point;
+            *after_first = add(*after_first, mul(beta, light_at_surface(ctx, &h, albedo, weight, rnd)));
+            r.dir = cosine_sample(h.normal, rng_uniform(rnd), rng_uniform(rnd));
+            beta = mul(beta, albedo);  /* albedo / pi cos_theta / pdf */
+        }
+        if (!survives_roulette(&beta, &rr)) break;
+        r.origin = x;
+    }
+    t->steps = (double)collisions;
+    ctx->stats.camera_steps += (uint64_t)collisions;
+    return add(add(t->surface, t->background), add(t->emission, t->scattering));
+}
+
 /* ######################################################################
    Part III: the framework. Errors, the render loop, the scene parser,
    image and grid files, and the command line.
@@ -1686,7 +2013,9 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
     for (i = 0; i < spp; i++) {
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
-        sum = add(sum, radiance_terms(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
+        ray r = camera_ray(c, x + u, y + v);
+        sum = add(sum, ctx->scene->integrator.path ? path_terms(ctx, r, &rnd, &t)  /* >>path */
+                                                   : radiance_terms(ctx, r, &rnd, &t));
         layer[0] = add(layer[0], t.surface);
         layer[1] = add(layer[1], t.background);
         layer[2] = add(layer[2], t.emission);
@@ -1720,7 +2049,7 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
 #ifdef _OPENMP
     threads = opt->threads > 0 ? opt->threads : omp_get_max_threads();
 #endif
-    if (s->march.light_cache > 0 && s->n_lights > 0 && !(cache = cache_build(s, threads)))
+    if (s->march.light_cache > 0 && s->n_lights > 0 && !s->integrator.path && !(cache = cache_build(s, threads)))
         return file_error(VR_ERR_NOMEM, err, NULL, "no memory for the light cache (%d nodes per axis, "
                           "for each medium object and light); try a smaller 'march light_cache'",
                           s->march.light_cache);
@@ -1758,6 +2087,7 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
             total.shadow_rays += ctx.stats.shadow_rays;
             total.shadow_steps += ctx.stats.shadow_steps;
             total.density_lookups += ctx.stats.density_lookups;
+            total.path_vertices += ctx.stats.path_vertices;
         }
     }
     if (opt->stats) *opt->stats = total;
@@ -2074,6 +2404,34 @@ static vr_status parse_march(parser *p, vr_scene *s, char **tok, int ntok)
     return VR_OK;
 }
 
+static const attr_spec integrator_spec[] = {{"max_depth", INTEGER, 1, "a whole number of scattering events"}};
+
+/* "integrator march" or "integrator path [max_depth N]". */
+static vr_status parse_integrator(parser *p, vr_scene *s, char **tok, int ntok)
+{
+    static const char *const kinds[] = {"march", "path"};
+    attr_value v[COUNT(integrator_spec)];
+    char hint[96], q[QUOTE_SIZE];
+    vr_status st;
+    if (ntok < 2)
+        return fail(p, "'integrator' needs a kind: 'integrator march' (single scattering, the default) "
+                       "or 'integrator path [max_depth N]' (multiple scattering)");
+    if (strcmp(tok[1], "march") != 0 && strcmp(tok[1], "path") != 0)
+        return fail(p, "unknown integrator '%s'%s; use 'march' (single scattering, the default) or "
+                       "'path [max_depth N]' (multiple scattering)",
+                    printable(tok[1], q, sizeof q), suggest(tok[1], kinds, COUNT(kinds), hint, sizeof hint));
+    if ((st = parse_attrs(p, tok[1][0] == 'p' ? "integrator path" : "integrator march", tok, 2, ntok,
+                          integrator_spec, COUNT(integrator_spec), v)))
+        return st;
+    s->integrator.path = tok[1][0] == 'p';
+    if (v[0].seen && !s->integrator.path)
+        return fail(p, "'max_depth' belongs to 'integrator path'; the march scatters once");
+    if (v[0].seen && !(v[0].num[0] >= 0 && v[0].num[0] <= VR_MAX_DEPTH))
+        return fail(p, "integrator 'max_depth' must be from 0 to %d scattering events", VR_MAX_DEPTH);
+    if (v[0].seen) s->integrator.max_depth = (int)v[0].num[0];  /* in range: the cast is exact */
+    return VR_OK;
+}
+
 static vr_status parse_light(parser *p, vr_scene *s, char **tok, int ntok)
 {
     attr_value v[2];
@@ -2273,8 +2631,8 @@ static int tokenize(char *line, char **tok, int max)
 }
 
 static const char *const keywords[] = {"image", "spp", "camera", "background", "march",
-                                       "light", "material", "medium", "sphere", "box"};
-enum { K_IMAGE, K_SPP, K_CAMERA, K_BACKGROUND, K_MARCH, K_LIGHT, K_MATERIAL, K_MEDIUM, K_SPHERE, K_BOX };
+                                       "integrator", "light", "material", "medium", "sphere", "box"};
+enum { K_IMAGE, K_SPP, K_CAMERA, K_BACKGROUND, K_MARCH, K_INTEGRATOR, K_LIGHT, K_MATERIAL, K_MEDIUM, K_SPHERE, K_BOX };
 
 static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, int *first_line)
 {
@@ -2286,9 +2644,9 @@ static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, i
         if (strcmp(tok[0], keywords[k]) == 0) break;
     if (k == COUNT(keywords))
         return fail(p, "unknown keyword '%s'%s; a line starts with one of: image spp camera "
-                       "background march light material medium sphere box",
+                       "background march integrator light material medium sphere box",
                     printable(tok[0], q, sizeof q), suggest(tok[0], keywords, COUNT(keywords), hint, sizeof hint));
-    if (k <= K_MARCH) {  /* these describe the whole scene: once each */
+    if (k <= K_INTEGRATOR) {  /* these describe the whole scene: once each */
         if (first_line[k]) return fail(p, "second '%s' line (the first is line %d)", tok[0], first_line[k]);
         first_line[k] = p->line;
     }
@@ -2315,6 +2673,7 @@ static vr_status parse_statement(parser *p, vr_scene *s, char **tok, int ntok, i
         return VR_OK;
     case K_CAMERA: return parse_camera(p, s, tok, ntok);
     case K_MARCH: return parse_march(p, s, tok, ntok);
+    case K_INTEGRATOR: return parse_integrator(p, s, tok, ntok);
     case K_LIGHT: return parse_light(p, s, tok, ntok);
     case K_MATERIAL: return parse_material(p, s, tok, ntok);
     case K_MEDIUM: return parse_medium(p, s, tok, ntok);
@@ -2351,6 +2710,14 @@ static vr_status check_scene(parser *p, const vr_scene *s, const int *first_line
                 return fail(p, "ratio tracking would take %.3g collisions through the %s on line %d "
                                "(at most %ld); for media this dense use 'transmittance quadrature'",
                             across / shadow_step, o->shape == VR_SPHERE ? "sphere" : "box", o->line, VR_MAX_STEPS);
+            }
+            /* the path tracer: its flights and shadow rays take as many (>>path) */
+            if (s->integrator.path && across * medium_majorant(&s->media[o->medium]) > VR_MAX_STEPS) {
+                p->line = first_line[K_INTEGRATOR];
+                return fail(p, "path tracing would take %.3g tentative collisions through the %s on line %d "
+                               "(at most %ld); for media this dense use 'integrator march'",
+                            across * medium_majorant(&s->media[o->medium]), o->shape == VR_SPHERE ? "sphere" : "box",
+                            o->line, VR_MAX_STEPS);
             }
             step = fmin(step, shadow_step);
             shadow_steps += across / shadow_step;
@@ -2391,7 +2758,7 @@ vr_status vr_scene_parse(const char *text, long len, const char *name, vr_scene 
     parser p;
     vr_scene *s;
     char line[VR_MAX_LINE + 2], *tok[MAX_TOKENS];
-    int first_line[K_MARCH + 1] = {0};
+    int first_line[K_INTEGRATOR + 1] = {0};
     long pos = 0;
     vr_status st = VR_OK;
     p.file = name ? name : "<scene>";
@@ -2407,6 +2774,7 @@ vr_status vr_scene_parse(const char *text, long len, const char *name, vr_scene 
     s->march.step = VR_DEFAULT_STEP;
     s->march.shadow_step = VR_DEFAULT_SHADOW_STEP;
     s->march.jitter = 1;
+    s->integrator.max_depth = VR_DEFAULT_MAX_DEPTH;
     while (pos < len && st == VR_OK) {
         long n = 0;
         int ntok;
@@ -3360,9 +3728,11 @@ int vr_main(int argc, char **argv)
     if (st == VR_OK && show_stats) {
         double n = (double)stats.samples;
         printf("stats: seconds %.3f samples %.0f camera_steps_per_sample %.2f shadow_rays_per_sample %.2f "
-               "shadow_steps_per_sample %.2f lookups_per_sample %.2f lookups_per_second %.4g threads %d\n",
+               "shadow_steps_per_sample %.2f lookups_per_sample %.2f lookups_per_second %.4g threads %d",
                seconds, n, stats.camera_steps / n, stats.shadow_rays / n, stats.shadow_steps / n,
                stats.density_lookups / n, stats.density_lookups / seconds, threads);
+        if (scene->integrator.path) printf(" path_length %.3f", stats.path_vertices / n);  /* scattering events per sample */
+        printf("\n");
     }
     free(rgb);
     free(opt.aov);

@@ -86,6 +86,7 @@
 #define VR_MAX_CACHE_NODES (1L << 25) /* light cache nodes in all (x 12 bytes: 384 MiB) */
 #define VR_MAX_THREADS     1024      /* OpenMP threads of volren --threads */
 #define VR_MAX_BAKE_RES    406       /* voxels per axis of volren bake: 406^3 <= VR_MAX_GRID_VOXELS */
+#define VR_MAX_DEPTH       1024      /* scattering events of one path (integrator path max_depth) */
 
 /* >>status: one list, so codes, exit codes and messages cannot drift apart.
    X(code, process exit status, message) */
@@ -171,6 +172,12 @@ typedef struct {
     int    ratio;          /* shadow-ray transmittance: 0 = quadrature (the march), 1 = ratio tracking */
 } vr_march;
 
+/* Which integrator renders the scene (docs/scene-format.md, "integrator"). */
+typedef struct {
+    int path;              /* 0 = the march (the lecture's single scattering), 1 = the path tracer */
+    int max_depth;         /* path: scattering events (medium or surface) of a path, 0..VR_MAX_DEPTH */
+} vr_integrator;
+
 /* Defaults of the optional statements, documented in docs/scene-format.md. */
 #define VR_DEFAULT_WIDTH        320
 #define VR_DEFAULT_HEIGHT       240
@@ -184,6 +191,7 @@ typedef struct {
 #define VR_DEFAULT_OCTAVES      4         /* density noise and plume */
 #define VR_DEFAULT_AMPLITUDE    1         /* density noise and plume */
 #define VR_DEFAULT_SEED         0         /* density noise and plume */
+#define VR_DEFAULT_MAX_DEPTH    64        /* integrator path: scattering events; Mitsuba 3's max_depth 65 */
 
 typedef struct {
     int width, height;     /* pixels */
@@ -191,6 +199,7 @@ typedef struct {
     vr_camera camera;
     vr_vec3   background;  /* radiance of rays that leave the scene */
     vr_march  march;
+    vr_integrator integrator;
     int n_materials, n_media, n_objects, n_lights;
     vr_material materials[VR_MAX_NAMED];
     vr_medium   media[VR_MAX_NAMED];
@@ -229,6 +238,7 @@ typedef struct {
     uint64_t shadow_rays;      /* rays from a point towards a light */
     uint64_t shadow_steps;     /* march steps along shadow rays */
     uint64_t density_lookups;  /* evaluations of a density d(x) */
+    uint64_t path_vertices;    /* integrator path: scattering events (medium or surface) */
 } vr_stats;
 
 /* The AOV layers of a pixel (vr_options.aov, volren --aov), in this order:
