@@ -20,6 +20,7 @@
      >>ratio       ratio tracking: unbiased shadow rays without a step
      >>lanes       the fast noise: the same fBm, four octaves at once
      >>cache       the light cache: the media's optical depth on a grid
+     >>path        the path tracer: multiple scattering (integrator path)
    Part III, the framework.
      >>errors      messages and allocations
      >>render      a pixel's samples, the parallel render loop

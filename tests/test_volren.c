@@ -2329,6 +2329,447 @@ static void signals_during_a_render_should_leave_the_old_image(void **state)
 
 /* ./tests/test_volren [PATTERN]: all tests, or those whose name matches
    the glob PATTERN (tests/assignment.sh runs one assignment's tests). */
+/* ----------------------------------------------------------------------
+   >>path: the volumetric path tracer (integrator path). Each test checks
+   an estimator against what it must equal in expectation: the march's
+   single scattering, a closed form, a quadrature, a distribution.
+   ---------------------------------------------------------------------- */
+
+/* Mean and variance of n independent estimates, per channel. */
+typedef struct {
+    vr_vec3 sum, sum2;
+    long    n;
+} estimate;
+
+static void estimate_add(estimate *e, vr_vec3 x)
+{
+    e->sum = add(e->sum, x);
+    e->sum2 = add(e->sum2, mul(x, x));
+    e->n++;
+}
+
+/* z of channel c of the mean against the expected value; 0 when both are
+   the same without noise. */
+static double estimate_z(const estimate *e, int c, double expected)
+{
+    double mean = axis(e->sum, c) / e->n;
+    double var = fmax(0, (axis(e->sum2, c) - e->n * mean * mean) / (e->n - 1)) / e->n;
+    if (var == 0) return fabs(mean - expected) <= 1e-12 * fmax(1, fabs(expected)) ? 0 : INFINITY;
+    return (mean - expected) / sqrt(var);
+}
+
+static void assert_estimate_unbiased(const estimate *e, vr_vec3 expected, const char *what)
+{
+    int c;
+    for (c = 0; c < 3; c++) {
+        double z = estimate_z(e, c, axis(expected, c));
+        if (!(fabs(z) < 4.5))
+            fail_msg("%s, channel %d: mean %.6g, expected %.6g (z = %.2f over %ld samples)", what, c,
+                     axis(e->sum, c) / e->n, axis(expected, c), z, e->n);
+    }
+}
+
+/* n paths along r, their radiance's mean and variance. */
+static estimate path_estimate(const vr_scene *s, ray r, long n, uint64_t seed)
+{
+    estimate e;
+    rng rnd = rng_for_pixel(seed, 0);
+    long i;
+    memset(&e, 0, sizeof e);
+    for (i = 0; i < n; i++) {
+        ray_terms t;
+        estimate_add(&e, path_terms(ctx(s), r, &rnd, &t));
+    }
+    return e;
+}
+
+/* Per-pixel mean and variance of the mean of runs renders of spp samples
+   each (seeds seed, seed + 1, ...): n = width * height * 3 values each. */
+static void render_statistics(vr_scene *s, int runs, int spp, uint64_t seed, double *mean, double *var)
+{
+    size_t i, n = (size_t)s->width * s->height * 3;
+    double *sum2 = calloc(n, sizeof *sum2);
+    float *rgb = malloc(n * sizeof *rgb);
+    vr_options opt;
+    vr_error err;
+    int k;
+    assert_non_null(sum2);
+    assert_non_null(rgb);
+    memset(&opt, 0, sizeof opt);
+    opt.spp = spp;
+    for (i = 0; i < n; i++) mean[i] = 0;
+    for (k = 0; k < runs; k++) {
+        opt.seed = seed + (uint64_t)k;
+        assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
+        for (i = 0; i < n; i++) {
+            mean[i] += rgb[i];
+            sum2[i] += (double)rgb[i] * rgb[i];
+        }
+    }
+    for (i = 0; i < n; i++) {
+        mean[i] /= runs;
+        var[i] = fmax(0, (sum2[i] - runs * mean[i] * mean[i]) / (runs - 1)) / runs;
+    }
+    free(sum2);
+    free(rgb);
+}
+
+/* A lit ball of fog over a floor, with a background of 0: all light comes
+   from the point light, so the path tracer's max_depth 1 is the march's
+   single scattering (and the floor's direct light) exactly. */
+#define DEPTH_ONE_SCENE(density)                                                  \
+    "image 12 9\ncamera eye 0 0.4 4 target 0 -0.2 0 fov 45\n"                      \
+    "march step 0.01 transmittance ratio\n"                                       \
+    "light point position 1.5 2.5 1 intensity 12 12 12\n"                          \
+    "material floor diffuse 0.6 0.6 0.6\nbox min -4 -1.6 -4 max 4 -1 4 material floor\n" \
+    "medium m sigma_a 0.3 0.3 0.3 sigma_s 1.5 1.5 1.5 g 0.5 density " density "\n" \
+    "sphere center 0 0 0 radius 1 medium m\n"
+
+/* The path tracer's image against the march's, pixel by pixel, as
+   compare_with_reference: at least 99% of the pixels within 4.5 sigma of
+   the difference in every channel, and each channel's image-wide z below 5.
+   Both are averaged over runs, so both noises are measured. */
+static void path_should_match_march(const char *march_text, const char *path_text)
+{
+    vr_scene *m = scene_of(march_text), *p = scene_of(path_text);
+    size_t i, n = (size_t)m->width * m->height * 3;
+    double *mean_m = malloc(n * sizeof(double)), *var_m = malloc(n * sizeof(double));
+    double *mean_p = malloc(n * sizeof(double)), *var_p = malloc(n * sizeof(double));
+    double diff[3] = {0, 0, 0}, var[3] = {0, 0, 0};
+    int passed = 0, c;
+    assert_true(mean_m && var_m && mean_p && var_p);
+    render_statistics(m, 8, 32, 100, mean_m, var_m);
+    render_statistics(p, 32, 32, 200, mean_p, var_p);
+    for (i = 0; i < n; i += 3) {
+        int ok = 1;
+        for (c = 0; c < 3; c++) {
+            double d = mean_p[i + c] - mean_m[i + c], v = var_p[i + c] + var_m[i + c];
+            ok &= v > 0 ? fabs(d) < 4.5 * sqrt(v) : fabs(d) <= 1e-6;
+            diff[c] += d;
+            var[c] += v;
+        }
+        passed += ok;
+    }
+    for (c = 0; c < 3; c++)
+        if (!(var[c] > 0 && fabs(diff[c] / sqrt(var[c])) < 5) || passed < 0.99 * (double)(n / 3))
+            fail_msg("path max_depth 1 against the march: %d of %zu pixels pass, image z = %.2f",
+                     passed, n / 3, var[c] > 0 ? diff[c] / sqrt(var[c]) : 0.0);
+    free(mean_m); free(var_m); free(mean_p); free(var_p);
+    vr_scene_free(m);
+    vr_scene_free(p);
+}
+
+static void path_depth_one_should_equal_the_march_single_scattering(void **state)
+{
+    (void)state;
+    path_should_match_march(DEPTH_ONE_SCENE("constant"), DEPTH_ONE_SCENE("constant") "integrator path max_depth 1\n");
+    path_should_match_march(DEPTH_ONE_SCENE("puff"), DEPTH_ONE_SCENE("puff") "integrator path max_depth 1\n");
+}
+
+/* The furnace: a ball that scatters every bit of light it meets (albedo
+   1), in a uniform background of 1 and without lights, looks like the
+   background, 1 everywhere, whatever sigma_s and g: light is neither made
+   nor lost. Grey media give exactly 1 per path; chromatic sigma_s and a
+   puff (null collisions) are weighted by spectral tracking, unbiased. */
+static void path_furnace_should_converge_to_one(void **state)
+{
+    static const char *const sigma_s[] = {"0.5 0.5 0.5", "3 3 3", "0.5 1.5 4"};
+    static const double g[] = {-0.9, 0, 0.9};
+    static const char *const density[] = {"constant", "puff"};
+    size_t i, j, k;
+    (void)state;
+    for (i = 0; i < COUNT(sigma_s); i++)
+        for (j = 0; j < COUNT(g); j++)
+            for (k = 0; k < COUNT(density); k++) {
+                char text[512], what[128];
+                vr_scene *s;
+                int px, py;
+                snprintf(text, sizeof text, "camera eye 0 0 4 target 0 0 0 fov 30\nbackground 1 1 1\n"
+                         "integrator path max_depth 1024\nmedium m sigma_a 0 0 0 sigma_s %s g %g density %s\n"
+                         "sphere center 0 0 0 radius 1 medium m\n", sigma_s[i], g[j], density[k]);
+                s = scene_of(text);
+                for (py = 0; py < 3; py++)
+                    for (px = 0; px < 3; px++) {
+                        camera_frame cam = camera_frame_of(s);
+                        ray r = camera_ray(&cam, s->width * (0.4 + 0.1 * px), s->height * (0.4 + 0.1 * py));
+                        estimate e = path_estimate(s, r, 400, (uint64_t)(px + 3 * py));
+                        snprintf(what, sizeof what, "sigma_s %s, g %g, %s, pixel %d %d", sigma_s[i], g[j],
+                                 density[k], px, py);
+                        assert_estimate_unbiased(&e, v3s(1), what);
+                    }
+                vr_scene_free(s);
+            }
+}
+
+/* Wilson and Hilferty's approximation of the chi-square distribution with
+   k degrees of freedom: P(X > x), good to about 1e-3 for k > 20. */
+static double chi_square_p_value(double x, int k)
+{
+    double m = 1 - 2.0 / (9 * k), sd = sqrt(2.0 / (9 * k));
+    return 0.5 * erfc((cbrt(x / k) - m) / sd / sqrt(2));
+}
+
+/* A unit vector at (cos_theta, phi) in the frame (u, v, w) of the test's own. */
+static vr_vec3 in_frame(vr_vec3 u, vr_vec3 v, vr_vec3 w, double cos_theta, double phi)
+{
+    double sin_theta = sqrt(fmax(0, 1 - cos_theta * cos_theta));
+    return add(scale(w, cos_theta), add(scale(u, sin_theta * cos(phi)), scale(v, sin_theta * sin(phi))));
+}
+
+/* Henyey-Greenstein sampling, as Mitsuba's and Nori's tests of a sampler:
+   N directions binned in (cos_theta, phi) around w_camera; each bin's
+   expected count, N times the integral of hg_pdf over it (Simpson), bins
+   expecting fewer than 5 pooled into one; Pearson's chi-square and its
+   p-value against a significance level of 1%, Sidak-corrected for the five
+   values of g. Also: hg_pdf equals hg_eval, and both integrate to 1. */
+#define HG_COS_BINS 20
+#define HG_PHI_BINS 40
+#define HG_SAMPLES  200000
+#define HG_SIMPSON_COS 128  /* Simpson intervals per bin: the peak of g = 0.9 is 0.006 wide in cos_theta */
+#define HG_SIMPSON_PHI 2    /* (the pdf does not depend on phi) */
+static void hg_sampling_should_follow_its_pdf(void **state)
+{
+    static const double g[] = {-0.9, -0.3, 0, 0.3, 0.9};
+    const double alpha = 1 - pow(1 - 0.01, 1.0 / COUNT(g));  /* Sidak */
+    vr_vec3 w = normalize(v3(0.3, -0.5, 0.8)), u = normalize(cross(w, v3(1, 0, 0))), v = cross(w, u);
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(g); i++) {
+        static double observed[HG_COS_BINS * HG_PHI_BINS], expected[HG_COS_BINS * HG_PHI_BINS];
+        double chi2 = 0, pooled_o = 0, pooled_e = 0, total = 0, p;
+        rng rnd = rng_for_pixel(7, i);
+        int b, a, kept = 0, n;
+        for (b = 0; b < HG_COS_BINS * HG_PHI_BINS; b++) {
+            int ic = b / HG_PHI_BINS, ip = b % HG_PHI_BINS, sc, sp;
+            double c0 = -1 + 2.0 * ic / HG_COS_BINS, dc = 2.0 / HG_COS_BINS / HG_SIMPSON_COS;
+            double dp = 2 * PI / HG_PHI_BINS / HG_SIMPSON_PHI;
+            observed[b] = 0;
+            expected[b] = 0;
+            for (sc = 0; sc <= HG_SIMPSON_COS; sc++)
+                for (sp = 0; sp <= HG_SIMPSON_PHI; sp++) {
+                    vr_vec3 dir = in_frame(u, v, w, c0 + sc * dc, 2 * PI * ip / HG_PHI_BINS + sp * dp);
+                    double f = hg_pdf(g[i], w, dir);
+                    if (f != hg_eval(g[i], w, dir)) fail_msg("g %g: hg_pdf %g != hg_eval %g", g[i], f, hg_eval(g[i], w, dir));
+                    expected[b] += simpson_weight(sc, HG_SIMPSON_COS) * simpson_weight(sp, HG_SIMPSON_PHI) * f * dc * dp / 9;
+                }
+            total += expected[b];
+            expected[b] *= HG_SAMPLES;
+        }
+        assert_near(total, 1, 1e-3);  /* the pdf integrates to 1 */
+        for (n = 0; n < HG_SAMPLES; n++) {
+            double xi1 = rng_uniform(&rnd), xi2 = rng_uniform(&rnd);
+            vr_vec3 dir = hg_sample(g[i], w, xi1, xi2);
+            double cos_theta = fmin(1, fmax(-1, dot(dir, w))), phi = atan2(dot(dir, v), dot(dir, u));
+            int ic = (int)((cos_theta + 1) / 2 * HG_COS_BINS), ip = (int)((phi < 0 ? phi + 2 * PI : phi) / (2 * PI) * HG_PHI_BINS);
+            assert_near(length(dir), 1, 1e-12);
+            observed[(ic < HG_COS_BINS ? ic : HG_COS_BINS - 1) * HG_PHI_BINS + (ip < HG_PHI_BINS ? ip : HG_PHI_BINS - 1)]++;
+        }
+        for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) {
+            if (expected[a] < 5) {
+                pooled_o += observed[a];
+                pooled_e += expected[a];
+                continue;
+            }
+            chi2 += (observed[a] - expected[a]) * (observed[a] - expected[a]) / expected[a];
+            kept++;
+        }
+        if (pooled_e >= 5) {
+            chi2 += (pooled_o - pooled_e) * (pooled_o - pooled_e) / pooled_e;
+            kept++;
+        } else if (pooled_o > 10) {
+            fail_msg("g %g: %g samples where the pdf expects %g", g[i], pooled_o, pooled_e);
+        }
+        p = chi_square_p_value(chi2, kept - 1);
+        if (!(p > alpha)) fail_msg("g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g", g[i], chi2, kept, p, alpha);
+    }
+}
+
+/* A box of fog 200 units wide, the ray from its centre. */
+static const char flight_scene[] = "camera eye 0 0 -5 target 0 0 0\n"
+                                   "medium m sigma_a 0.4 0.4 0.4 sigma_s 0.6 0.6 0.6 density %s\n"
+                                   "box min -100 -100 -100 max 100 100 100 medium m\n";
+
+/* Free flights in a homogeneous medium of sigma_t = 1 follow the
+   exponential P(t) = 1 - exp(-sigma_t t): the Kolmogorov-Smirnov distance
+   of 4000 of them stays below the 0.1% critical value 1.95 / sqrt(n). Once
+   with the span taken as constant (sigma_bar = sigma_t), once as noise of
+   amplitude 0 (d = 1) under a majorant of 4, so three in four tentative
+   collisions are null. */
+#define FLIGHTS 4000
+static int compare_doubles(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **state)
+{
+    static const char *const density[] = {"constant", "noise amplitude 0"};
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(density); i++) {
+        static double t[FLIGHTS];
+        char text[512];
+        vr_scene *s;
+        rng rnd = rng_for_pixel(11, i);
+        double D = 0;
+        int n;
+        snprintf(text, sizeof text, flight_scene, density[i]);
+        s = scene_of(text);
+        if (i == 1) s->media[0].density.bound = 4;
+        for (n = 0; n < FLIGHTS; n++) {
+            vr_vec3 beta = v3s(1), L_e = v3s(0);
+            double g = 0;
+            long collisions = 0;
+            t[n] = INFINITY;
+            free_flight(ctx(s), ray_of(0, 0, 0, 1, 0.2, 0.1), INFINITY, &beta, &L_e, &rnd, &t[n], &g, &collisions);
+        }
+        qsort(t, FLIGHTS, sizeof t[0], compare_doubles);
+        for (n = 0; n < FLIGHTS; n++) {
+            double P = 1 - exp(-t[n]);  /* sigma_t = 1 */
+            D = fmax(D, fmax(fabs((n + 1.0) / FLIGHTS - P), fabs((double)n / FLIGHTS - P)));
+        }
+        if (!(D < 1.95 / sqrt(FLIGHTS)))
+            fail_msg("%s: Kolmogorov-Smirnov distance %.4f >= %.4f", density[i], D, 1.95 / sqrt(FLIGHTS));
+        vr_scene_free(s);
+    }
+}
+
+/* The probability that a free flight leaves a puff (a heterogeneous
+   medium) is its transmittance: the flights' mean equals exp(-tau) of a
+   fine quadrature. With chromatic coefficients, spectral tracking's weight
+   beta of the flights that leave estimates each channel's transmittance. */
+static void delta_tracking_transmittance_should_be_unbiased(void **state)
+{
+    static const char *const coefficients[] = {"sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5",
+                                               "sigma_a 0.2 0.8 2.5 sigma_s 0.6 0.3 0.1"};
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(coefficients); i++) {
+        char text[512];
+        vr_scene *s;
+        ray r = ray_of(-3, 0.3, -0.2, 1, 0, 0);
+        rng rnd = rng_for_pixel(13, i);
+        estimate e;
+        vr_vec3 T;
+        int n;
+        snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\nmedium m %s density puff\n"
+                 "sphere center 0 0 0 radius 1 medium m\n", coefficients[i]);
+        s = scene_of(text);
+        T = exp_neg(optical_depth(ctx(s), r, 0, INFINITY, 1e-4, 0.5, NULL));
+        memset(&e, 0, sizeof e);
+        for (n = 0; n < 20000; n++) {
+            vr_vec3 beta = v3s(1), L_e = v3s(0);
+            double t = 0, g = 0;
+            long collisions = 0;
+            int end = free_flight(ctx(s), r, INFINITY, &beta, &L_e, &rnd, &t, &g, &collisions);
+            estimate_add(&e, end == FLIGHT_LEAVES ? beta : v3s(0));
+        }
+        assert_estimate_unbiased(&e, T, coefficients[i]);
+        vr_scene_free(s);
+    }
+}
+
+/* Emission and absorption in path mode: a slab of length L seen along x
+   in front of a background b gives
+     L = e / sigma_t (1 - exp(-sigma_t L)) + exp(-sigma_t L) b
+   and a slab that emits without attenuating L = e L + b (its flights get
+   collisions from the emission's majorant alone). */
+static void path_emission_absorption_should_match_closed_form(void **state)
+{
+    static const char *const media[] = {"sigma_a 0.5 0.5 0.5 sigma_s 0 0 0", "sigma_a 0 0 0 sigma_s 0 0 0"};
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(media); i++) {
+        char text[512];
+        vr_scene *s;
+        estimate e;
+        double sigma_t = i == 0 ? 0.5 : 0, T = exp(-2 * sigma_t);
+        vr_vec3 emission = v3(0.3, 0.2, 0.1), b = v3(0.2, 0.4, 0.6), expected;
+        snprintf(text, sizeof text, "camera eye -5 0 0 target 0 0 0\nbackground 0.2 0.4 0.6\n"
+                 "integrator path\nmedium m %s emission 0.3 0.2 0.1\nbox min 0 -1 -1 max 2 1 1 medium m\n", media[i]);
+        s = scene_of(text);
+        expected = add(scale(emission, sigma_t > 0 ? -expm1(-2 * sigma_t) / sigma_t : 2), scale(b, T));
+        e = path_estimate(s, ray_of(-5, 0.1, 0.2, 1, 0, 0), 20000, 17 + i);
+        assert_estimate_unbiased(&e, expected, media[i]);
+        vr_scene_free(s);
+    }
+}
+
+/* A chromatic puff that absorbs, scatters and emits, each channel its own,
+   with max_depth 0 (no scattering events: emission and background through
+   the transmittance, per channel): the path tracer's mean equals the
+   march's emission and transmittance at a fine step. */
+static void path_chromatic_media_should_be_unbiased_per_channel(void **state)
+{
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nbackground 0.5 0.3 0.2\n"
+                           "march step 0.0005 jitter off\nintegrator path max_depth 0\n"
+                           "medium m sigma_a 0.2 1.5 3 sigma_s 2 0.5 0.1 emission 0.6 1.2 0.4 density puff\n"
+                           "sphere center 0 0 0 radius 1 medium m\n");
+    ray r = ray_of(-5, 0.2, 0.1, 1, 0, 0);
+    ray_terms t;
+    rng rnd = rng_for_pixel(19, 0);
+    vr_vec3 expected = march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &t);
+    estimate e;
+    (void)state;
+    expected = add(expected, mul(t.T_camera, s->background));
+    e = path_estimate(s, r, 40000, 23);
+    assert_estimate_unbiased(&e, expected, "chromatic puff");
+    vr_scene_free(s);
+}
+
+/* 'integrator march' is the default: the same image bit for bit. Path
+   mode's image does not depend on the thread count. */
+static void integrator_march_should_be_the_default_and_path_thread_independent(void **state)
+{
+    vr_scene *plain = scene_of(DEPTH_ONE_SCENE("puff"));
+    vr_scene *marched = scene_of(DEPTH_ONE_SCENE("puff") "integrator march\n");
+    vr_scene *path = scene_of(DEPTH_ONE_SCENE("puff") "integrator path\n");
+    size_t n = (size_t)plain->width * plain->height * 3;
+    float *a = render_with(plain, 2, 5), *b = render_with(marched, 2, 5), *c = render_with(path, 1, 5),
+          *d = render_with(path, 3, 5);
+    (void)state;
+    assert_int_equal(plain->integrator.path, 0);
+    assert_int_equal(path->integrator.max_depth, VR_DEFAULT_MAX_DEPTH);
+    assert_memory_equal(a, b, n * sizeof *a);
+    assert_memory_equal(c, d, n * sizeof *c);
+    assert_true(memcmp(a, c, n * sizeof *a) != 0);  /* the path tracer is another estimator */
+    free(a); free(b); free(c); free(d);
+    vr_scene_free(plain); vr_scene_free(marched); vr_scene_free(path);
+}
+
+static const bad_input bad_integrators[] = {
+    {CAM "integrator\n", 2, "'integrator' needs a kind"},
+    {CAM "integrator pathh\n", 2, "unknown integrator 'pathh' (did you mean 'path'?)"},
+    {CAM "integrator march max_depth 3\n", 2, "'max_depth' belongs to 'integrator path'"},
+    {CAM "integrator path max_depth 1025\n", 2, "'max_depth' must be from 0 to 1024"},
+    {CAM "integrator path max_depth -1\n", 2, "'max_depth' must be from 0 to 1024"},
+    {CAM "integrator path max_depth 2.5\n", 2, "not a whole number"},
+    {CAM "integrator path max_depth\n", 2, "'max_depth' needs a whole number of scattering events, got 0 values"},
+    {CAM "integrator path depth 3\n", 2, "unknown attribute 'depth'"},
+    {CAM "integrator path\nintegrator march\n", 3, "second 'integrator' line (the first is line 2)"},
+    {CAM "integrator path\nmedium m sigma_a 1e7 1 1 sigma_s 0 0 0 density puff\n"
+         "sphere center 0 0 0 radius 1 medium m\n", 2, "path tracing would take 2e+07 tentative collisions"},
+};
+
+static void bad_integrator_statements_should_name_their_line(void **state)
+{
+    size_t i;
+    (void)state;
+    for (i = 0; i < COUNT(bad_integrators); i++) {
+        vr_scene *s = NULL;
+        vr_error err;
+        memset(&err, 0, sizeof err);
+        if (vr_scene_parse(bad_integrators[i].text, (long)strlen(bad_integrators[i].text), "bad.scene", &s, &err) !=
+            VR_ERR_SCENE)
+            fail_msg("case %zu was accepted:\n%s", i, bad_integrators[i].text);
+        assert_null(s);
+        if (err.line != bad_integrators[i].line || !strstr(err.message, bad_integrators[i].message))
+            fail_msg("case %zu: got %d: %s\nexpected %d: ...%s...", i, err.line, err.message,
+                     bad_integrators[i].line, bad_integrators[i].message);
+    }
+}
+
 int main(int argc, char **argv)
 {
     const struct CMUnitTest tests[] = {
@@ -2399,6 +2840,15 @@ int main(int argc, char **argv)
         cmocka_unit_test(cli_usage_errors_should_name_the_limits),
         cmocka_unit_test(cli_should_report_each_failed_allocation_in_one_line),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
+        cmocka_unit_test(path_depth_one_should_equal_the_march_single_scattering),
+        cmocka_unit_test(path_furnace_should_converge_to_one),
+        cmocka_unit_test(hg_sampling_should_follow_its_pdf),
+        cmocka_unit_test(free_flights_should_be_exponential_in_a_homogeneous_medium),
+        cmocka_unit_test(delta_tracking_transmittance_should_be_unbiased),
+        cmocka_unit_test(path_emission_absorption_should_match_closed_form),
+        cmocka_unit_test(path_chromatic_media_should_be_unbiased_per_channel),
+        cmocka_unit_test(integrator_march_should_be_the_default_and_path_thread_independent),
+        cmocka_unit_test(bad_integrator_statements_should_name_their_line),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, setup_tmpdir, teardown_tmpdir);
