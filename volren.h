@@ -24,6 +24,7 @@
        camera eye X Y Z target X Y Z up X Y Z fov DEG     (vertical fov)
        march step D shadow_step D jitter on|off light_cache RES
              transmittance quadrature|ratio   (shadow rays: march or ratio tracking)
+       integrator march | path [max_depth N]   (single scattering, or a path tracer)
        light point position X Y Z intensity R G B         (W/sr)
        material NAME diffuse R G B
        medium NAME sigma_a R G B sigma_s R G B [emission R G B] [g G]

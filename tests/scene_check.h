@@ -2,12 +2,12 @@
    the fuzz harness and the unit test that replays tests/fuzz-corpus and
    tests/fuzz-regressions, and the radiance() both call. Include after volren.c. */
 
-/* The radiance along r, its terms thrown away. */
+/* The radiance along r by the scene's integrator, its terms thrown away. */
 static vr_vec3 radiance(const vr_scene *s, ray r, rng *rnd)
 {
     ray_terms t;
     render_context ctx = context_of(s, NULL, NULL);
-    return radiance_terms(&ctx, r, rnd, &t);
+    return s->integrator.path ? path_terms(&ctx, r, rnd, &t) : radiance_terms(&ctx, r, rnd, &t);
 }
 
 /* 1 when text holds printable ASCII only (0x20..0x7e), as every message must. */
