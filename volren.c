@@ -2006,6 +2006,8 @@ static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL :
 static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
                             int spp, uint64_t seed, float *aov)
 {
+    vr_vec3 (*radiance_of)(render_context *, ray, rng *, ray_terms *) =
+        ctx->scene->integrator.path ? path_terms : radiance_terms;  /* >>path, or the lecture's integrator */
     rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
     vr_vec3 sum = v3s(0), layer[6];
     double steps = 0;
@@ -2014,9 +2016,7 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
     for (i = 0; i < spp; i++) {
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
-        ray r = camera_ray(c, x + u, y + v);
-        sum = add(sum, ctx->scene->integrator.path ? path_terms(ctx, r, &rnd, &t)  /* >>path */
-                                                   : radiance_terms(ctx, r, &rnd, &t));
+        sum = add(sum, radiance_of(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
         layer[0] = add(layer[0], t.surface);
         layer[1] = add(layer[1], t.background);
         layer[2] = add(layer[2], t.emission);

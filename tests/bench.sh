@@ -103,6 +103,42 @@ echo "| one lookup of the 4-octave noise of the smoke benchmark, for comparison 
 p=$(render --width 512 --spp 16 -o "$tmp/plume.exr" scenes/plume.scene)
 echo "| scenes/plume.scene at 512x512, 16 spp, 2 threads | $(printf '%.2f' "$(stat seconds "$p")") s ($(printf '%.1f' "$(stat lookups_per_sample "$p")") lookups/sample) |"
 echo
+echo "## The path tracer against the march (integrator path), 2 threads"
+echo
+echo "Each scene at its own size and spp, once with its march and once with"
+echo "\`integrator path\` (max_depth 64): samples/s, the path length (scattering"
+echo "events per sample, --stats) and the time. Then each one's convergence: 80 px"
+echo "wide, relative RMSE r of a 16 spp render against one of 1024 spp with another"
+echo "seed (volren diff), less the reference's own noise, r_16 = r / sqrt(1 + 16/1024);"
+echo "with r falling as 1/sqrt(spp), 2% takes spp_2% = 16 (r_16 / 0.02)^2 samples per"
+echo "pixel, and at the scene's size t_2% = (seconds / spp) spp_2%. Each integrator"
+echo "is measured against its own converged image: they converge to different images."
+echo
+echo "| scene | integrator | image | spp | seconds | samples/s | path length | r_16 | spp for 2% | seconds for 2% |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
+for n in cloud inside-fog; do
+  for integrator in march path; do
+    s=scenes/$n.scene
+    if [ "$integrator" = path ]; then
+      sed -e "s|^march .*|&\nintegrator path|" -e "s|density grid \([^/ ][^ ]*\)|density grid $PWD/scenes/\1|" "$s" > "$tmp/$n-path.scene"
+      s=$tmp/$n-path.scene
+    fi
+    r=$(render -o "$tmp/$n-$integrator.exr" "$s")
+    size=$(awk '$1 == "image" { print $2 "x" $3 }' "$s"); spp=$(awk '$1 == "spp" { print $2 }' "$s")
+    seconds=$(stat seconds "$r"); length=$(stat path_length "$r")
+    render --width 80 --spp 1024 --seed 1 -o "$tmp/$n-$integrator-ref.exr" "$s" >/dev/null
+    render --width 80 --spp 16 -o "$tmp/$n-$integrator-16.exr" "$s" >/dev/null
+    r16=$(calc "$(diffcol 3 "$tmp/$n-$integrator-16.exr" "$tmp/$n-$integrator-ref.exr") / sqrt(1 + 16 / 1024)")
+    spp2=$(calc "16 * ($r16 / 0.02)^2")
+    printf '| %s | %s | %s | %s | %.2f | %.3g | %s | %.2f%% | %.0f | %.2f |\n' "$n" "$integrator" "$size" "$spp" \
+      "$seconds" "$(calc "$(stat samples "$r") / $seconds")" "${length:--}" "$(calc "$r16 * 100")" "$spp2" \
+      "$(calc "$seconds / $spp * $spp2")"
+  done
+done
+for n in cloud inside-fog; do  # the README's pictures of the path tracer, beside the march's
+  render --spp 256 -o "docs/images/$n-path.png" "$tmp/$n-path.scene" >/dev/null
+done
+echo
 echo "## The example scenes (scenes/), at their own settings, 2 threads"
 echo
 echo "| scene | image | spp | seconds | samples/s |"
