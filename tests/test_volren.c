@@ -518,17 +518,18 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
     vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\n"
                            "light point position 0.3 3 0.2 intensity 10 20 30\n"
                            "light point position -2 -0.5 1 intensity 5 5 5\n"
+                           "light point position 0.25 1.125 0.0625 intensity 0.5 0.5 0.5\n"
                            "medium a sigma_a 0.2 0.2 0.2 sigma_s 0.5 0.6 0.7 g 0.6\n"
                            "medium b sigma_a 0.1 0.1 0.1 sigma_s 0.3 0.3 0.3 g -0.3\n"
                            "sphere center 0 0 0 radius 1 medium a\n"
                            "sphere center 0.5 0 0 radius 1 medium b\n");
-    vr_vec3 x = v3(0.2, 0.1, 0.05), w_camera = v3(-1, 0, 0), expected = v3s(0);
+    vr_vec3 x = v3(0.25, 0.125, 0.0625), w_camera = v3(-1, 0, 0), expected = v3s(0);  /* the third light 1 above */
     double d[2] = {0.7, 1.3};
     rng rnd = rng_for_pixel(0, 0);
     march m;
     int i;
     (void)state;
-    march_begin(&m, ctx(s), ray_of(-5, 0.1, 0.05, 1, 0, 0), 0, INFINITY, 0.1, 0.5, 0);
+    march_begin(&m, ctx(s), ray_of(-5, 0.125, 0.0625, 1, 0, 0), 0, INFINITY, 0.1, 0.5, 0);
     do assert_true(march_next(&m));
     while (m.n < 2);  /* the span where both media are */
     for (i = 0; i < s->n_lights; i++) {
@@ -541,24 +542,47 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         expected = add(expected, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
     }
     assert_true(min3(expected) > 0.01);
+    /* and the shadow rays march: with jitter off, the midpoint of each step */
+    s->media[1].density.kind = VR_DENSITY_NOISE;
+    s->march.jitter = 0;
+    s->march.shadow_step = 0.3;
+    for (i = 0; i < s->n_lights; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, x);
+        double dist = length(to_light);
+        ray r = {x, scale(to_light, 1 / dist)};
+        assert_rgb_near(shadow_transmittance(ctx(s), x, r.dir, dist, 1, &rnd),
+                        exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5, NULL)), 1e-12);
+    }
+    s->media[1].density.kind = VR_DENSITY_CONSTANT;
+    s->march.jitter = 1;
     assert_rgb_near(in_scattering(&m, d, x, w_camera, 1, &rnd), expected, 1e-12);
     vr_scene_free(s);
 }
 
 static void lambertian_surface_should_match_closed_form(void **state)
 {
-    /* L = albedo / pi * sum_lights I cos_theta / r^2, seen straight from
-       above; the third light is below the floor, behind its surface */
+    /* L = albedo / pi * sum_lights I cos_theta / r^2 at the point p, seen
+       straight from above; the third light is below the floor, behind its
+       surface; the fourth lies exactly 1 above p; the fifth is at p itself,
+       where it has no direction and adds nothing */
     vr_scene *s = scene_of("camera eye 0 5 0 target 0 0 0 up 0 0 -1\n"
                            "light point position 2 2 0 intensity 8 8 8\n"
                            "light point position -1 3 1 intensity 1 2 3\n"
                            "light point position 0 -0.5 0 intensity 9 9 9\n"
+                           "light point position 0.5 1 -0.25 intensity 0.5 0.5 0.5\n"
+                           "light point position 0.5 0 -0.25 intensity 4 4 4\n"
                            "material white diffuse 0.5 0.25 1\n"
                            "box min -10 -1 -10 max 10 0 10 material white\n");
     rng rnd = rng_for_pixel(0, 0);
-    vr_vec3 expected = add(scale(v3s(8), (2 / sqrt(8)) / 8), scale(v3(1, 2, 3), (3 / sqrt(11)) / 11));
+    vr_vec3 p = v3(0.5, 0, -0.25), expected = v3s(0);
+    int i;
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI), 1e-12);
+    for (i = 0; i < 4; i++) {
+        vr_vec3 to_light = sub(s->lights[i].position, p);
+        double r2 = dot(to_light, to_light), cos_theta = to_light.y / sqrt(r2);
+        if (cos_theta > 0) expected = add(expected, scale(s->lights[i].intensity, cos_theta / r2));
+    }
+    assert_rgb_near(radiance(s, ray_of(0.5, 5, -0.25, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI), 1e-12);
     vr_scene_free(s);
 }
 
