@@ -19,15 +19,19 @@
 # and not counted. Survivors are listed: each is either equivalent to the
 # solution (no input can tell them apart) or a gap in the tests.
 #
-# usage: tests/mutants.sh [--level guided|full] [--jobs N] [ASSIGNMENT...]
+# usage: tests/mutants.sh [--level guided|full] [--jobs N] [--sanitize] [ASSIGNMENT...]
+#        (--sanitize: the suite built with ASan and UBSan, as make test
+#        builds it too, so that a memory error is caught even where the
+#        value it reads happens to be right)
 #        (all assignments by default; prints a table and the survivors,
 #        and keeps them in mutants.txt)
 set -euo pipefail
-lvl=guided jobs=2 names=""
+lvl=guided jobs=2 names="" san=""
 while [ $# -gt 0 ]; do
   case $1 in
     --level) lvl=$2; shift 2 ;;
     --jobs) jobs=$2; shift 2 ;;
+    --sanitize) san=1; shift ;;
     *) names="$names $1"; shift ;;
   esac
 done
@@ -140,7 +144,7 @@ one() {
   mkdir -p "$dir/tests"
   cp Makefile volren.h "$dir/" && cp tests/*.c tests/*.h tests/deps.sh "$dir/tests/"
   awk -v n="$line" -v text="$text" 'NR == n { if (text != "") print text; next } { print }' "$work/volren.c" > "$dir/volren.c"
-  if ! make -s -C "$dir" OPT="-O1 -ffp-contract=off" OPENMP=0 tests/test_volren >/dev/null 2>&1; then
+  if ! make -s -C "$dir" OPT="-O1 -ffp-contract=off" OPENMP=0 SANITIZE="$san" tests/test_volren >/dev/null 2>&1; then
     verdict=stillborn
   else
     for t in $(awk -v a="$region" '$1 == a { print $3 }' "$list"); do
@@ -151,7 +155,7 @@ one() {
   printf '%s\t%s\t%s\t%s\t%s\n' "$region" "$line" "$op" "$verdict" "$text"
 }
 export -f one
-export work list
+export work list san
 seq 1 "$total" | xargs -P "$jobs" -I{} bash -c 'one {}' > "$work/results.tsv"
 sort -t$'\t' -k1,1 -k2,2n "$work/results.tsv" > mutants.txt
 
