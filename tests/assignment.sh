@@ -165,6 +165,42 @@ sources() {
 # run_test BIN NAME: 0 when the test passes (in its own process, 120 s at most).
 run_test() { timeout 120 "$1" "$2" >/dev/null 2>&1; }
 
+# check_level LVL (for check, in its $work): steps 2 and 3 at one level,
+# and the stub tree's grade; fails on any unintended pass or failure. (It
+# runs where set -e does not hold, so each step tests its own status.)
+check_level() {
+  local lvl=$1 k a t stage_of n failed=0
+  n=$(assignments | wc -l)
+  echo "== 2. $lvl level: stage k has assignments 1..k solved; their tests pass, and those of k + 1 fail"
+  level "$lvl" volren.c "$work/$lvl.c"
+  for k in $(seq 0 "$n"); do
+    sources "$work/$lvl-$k"
+    stub "$work/$lvl.c" "$work/$lvl-$k/volren.c" "$(from $((k + 1)))"
+    [ "$k" -lt "$n" ] || cp "$work/$lvl.c" "$work/$lvl-$k/volren.c"
+    make -s -C "$work/$lvl-$k" CI=1 volren tests/test_volren >/dev/null ||
+      { echo "FAIL: $lvl stage $k does not build without warnings"; failed=1; continue; }
+    for a in $(assignments | head -n "$((k + 1))"); do
+      stage_of=$(assignments | grep -nx "$a" | cut -d: -f1)
+      for t in $(tests_of "$a"); do
+        if run_test "$work/$lvl-$k/tests/test_volren" "$t"; then
+          [ "$stage_of" -le "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, a stub) passes"; failed=1; }
+        else
+          [ "$stage_of" -gt "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, solved) fails"; failed=1; }
+        fi
+      done
+    done
+    echo "   stage $k: builds; $(for a in $(assignments | head -n "$k"); do tests_of "$a"; done | wc -l) tests pass$([ "$k" -lt "$n" ] && echo ", the $(tests_of "$(assignments | sed -n "$((k + 1))p")" | wc -l) of $(assignments | sed -n "$((k + 1))p") fail")"
+    rm -rf "$work/$lvl-$k"
+  done
+  stub "$work/$lvl.c" "$work/$lvl-student.c" ""
+  reinsert "$work/$lvl-student.c" volren.c "$work/$lvl-back.c"
+  cmp "$work/$lvl.c" "$work/$lvl-back.c" || { echo "FAIL: $lvl level: the solution re-inserted is not volren.c"; failed=1; }
+  echo "== 3. $lvl level: the solution re-inserted into the student's file is volren.c again, byte for byte"
+  tests/grade.sh --student "$work/$lvl-student.c" --results "$work/$lvl-stub.json" > /dev/null
+  grep -q '^  "score": 0,$' "$work/$lvl-stub.json" || { echo "FAIL: make grade gives the $lvl stub tree points"; failed=1; }
+  [ "$failed" = 0 ]
+}
+
 # check: what CI checks.
 #  1. the lists agree: every region of volren.c has tests, every test exists
 #     and docs/assignments.md names it;
@@ -175,7 +211,7 @@ run_test() { timeout 120 "$1" "$2" >/dev/null 2>&1; }
 #     volren.c at that level again, byte for byte;
 #  4. make grade scores the stub tree of each level 0, and the solution in full.
 check() {
-  local work a t lvl k n names stage_of total failed=0
+  local work a t pid total failed=0
   if ! grep -q '^ *STUB:' volren.c; then echo "volren.c holds no solutions (a student tree): nothing to check"; return 0; fi
   work=$(mktemp -d)
   trap 'rm -rf "$work"' RETURN
@@ -190,35 +226,10 @@ check() {
       grep -q "$t" docs/assignments.md || [ -d tests/hidden ] || { echo "docs/assignments.md does not name $a's test $t"; return 1; }
     done
   done
-  n=$(assignments | wc -l)
-  for lvl in guided full; do
-    echo "== 2. $lvl level: stage k has assignments 1..k solved; their tests pass, and those of k + 1 fail"
-    level "$lvl" volren.c "$work/$lvl.c"
-    for k in $(seq 0 "$n"); do
-      sources "$work/$lvl-$k"
-      stub "$work/$lvl.c" "$work/$lvl-$k/volren.c" "$(from $((k + 1)))"
-      [ "$k" -lt "$n" ] || cp "$work/$lvl.c" "$work/$lvl-$k/volren.c"
-      make -s -C "$work/$lvl-$k" CI=1 volren tests/test_volren >/dev/null
-      for a in $(assignments | head -n "$((k + 1))"); do
-        stage_of=$(assignments | grep -nx "$a" | cut -d: -f1)
-        for t in $(tests_of "$a"); do
-          if run_test "$work/$lvl-$k/tests/test_volren" "$t"; then
-            [ "$stage_of" -le "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, a stub) passes"; failed=1; }
-          else
-            [ "$stage_of" -gt "$k" ] || { echo "FAIL: $lvl stage $k: $t (assignment $stage_of, solved) fails"; failed=1; }
-          fi
-        done
-      done
-      echo "   stage $k: builds; $(for a in $(assignments | head -n "$k"); do tests_of "$a"; done | wc -l) tests pass$([ "$k" -lt "$n" ] && echo ", the $(tests_of "$(assignments | sed -n "$((k + 1))p")" | wc -l) of $(assignments | sed -n "$((k + 1))p") fail")"
-      rm -rf "$work/$lvl-$k"
-    done
-    stub "$work/$lvl.c" "$work/student.c" ""
-    reinsert "$work/student.c" volren.c "$work/back.c"
-    cmp "$work/$lvl.c" "$work/back.c"
-    echo "== 3. $lvl level: the solution re-inserted into the student's file is volren.c again, byte for byte"
-    tests/grade.sh --student "$work/student.c" --results "$work/stub.json" > /dev/null
-    grep -q '^  "score": 0,$' "$work/stub.json" || { echo "FAIL: make grade gives the $lvl stub tree points"; failed=1; }
-  done
+  check_level guided > "$work/guided.log" 2>&1 & pid=$!  # the two levels side by side
+  check_level full > "$work/full.log" 2>&1 || failed=1
+  wait "$pid" || failed=1
+  cat "$work/guided.log" "$work/full.log"
   tests/grade.sh --results "$work/solution.json" > /dev/null
   total=$(awk '!/^#/ && NF { s += $2 } END { print s }' "$list")
   grep -q "^  \"score\": $total,\$" "$work/solution.json" || { echo "FAIL: make grade gives the solution less than $total"; failed=1; }

@@ -2913,7 +2913,16 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
         snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\nmedium m %s density puff\n"
                  "sphere center 0 0 0 radius 1 medium m\n", coefficients[i]);
         s = scene_of(text);
-        T = exp_neg(optical_depth(ctx(s), r, 0, INFINITY, 1e-4, 0.5, NULL));
+        {   /* the exact T by Simpson's rule on density_at() along the chord */
+            const int K = 20000;
+            double h = sqrt(1 - 0.3 * 0.3 - 0.2 * 0.2), integral = 0;
+            int k;
+            for (k = 0; k <= K; k++)
+                integral += simpson_weight(k, K) * density_at(NULL, &s->media[0], &s->objects[0],
+                                                              v3(-h + 2 * h * k / K, 0.3, -0.2));
+            T = exp_neg(scale(add(s->media[0].sigma_a, s->media[0].sigma_s), integral * 2 * h / K / 3));
+        }
+        assert_true(max3(T) < 0.9);
         memset(&e, 0, sizeof e);
         for (n = 0; n < 20000; n++) {
             vr_vec3 beta = v3s(1), L_e = v3s(0);
@@ -2969,6 +2978,7 @@ static void path_chromatic_media_should_be_unbiased_per_channel(void **state)
     vr_vec3 expected = march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &t);
     estimate e;
     (void)state;
+    assert_true(max3(t.T_camera) < 0.9 && min3(t.emission) > 0.05);  /* a reference with something in it */
     expected = add(expected, mul(t.T_camera, s->background));
     e = path_estimate(s, r, 40000, 23);
     assert_estimate_unbiased(&e, expected, "chromatic puff");
