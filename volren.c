@@ -1767,6 +1767,67 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
     return VR_OK;
 }
 
+/* A reference with its noise (volren --runs): runs renders with seeds
+   seed, seed + 1, ..., summed per value in double by Welford's update
+     mean_k = mean_{k-1} + (x_k - mean_{k-1}) / k
+     M2_k   = M2_{k-1} + (x_k - mean_{k-1}) (x_k - mean_k)
+   which keeps the variance accurate where it is small against the mean.
+   A hand-in x is another render, so x - mean has the variance
+   s^2 (1 + 1/runs): its own noise and the mean's (docs/testing.md,
+   "Grading hand-ins"). */
+vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, float *mean, float *sd,
+                         vr_error *err)
+{
+    size_t i, n = (size_t)s->width * (size_t)s->height * 3;
+    vr_options one;
+    vr_stats stats, total;
+    vr_status st = VR_OK;
+    double *sum_mean, *sum_m2;
+    float *rgb;
+    int k;
+    if (runs < 2 || runs > VR_MAX_RUNS)
+        return file_error(VR_ERR_USAGE, err, NULL, "%d runs is out of range: 2..%d renders", runs, VR_MAX_RUNS);
+    memset(&one, 0, sizeof one);
+    if (opt) one = *opt;
+    one.progress = NULL;  /* the progress is over the runs, below */
+    one.aov = NULL;
+    one.stats = &stats;
+    memset(&total, 0, sizeof total);
+    sum_mean = alloc_zeroed(n, sizeof *sum_mean);
+    sum_m2 = alloc_zeroed(n, sizeof *sum_m2);
+    rgb = alloc(n * sizeof *rgb);
+    if (!sum_mean || !sum_m2 || !rgb) {
+        st = file_error(VR_ERR_NOMEM, err, NULL, "no memory for the sums of %d runs of %dx%d pixels", runs, s->width,
+                        s->height);
+        goto done;
+    }
+    for (k = 0; k < runs; k++) {
+        one.seed = (opt ? opt->seed : 0) + (uint64_t)k;  /* unsigned: wraps past UINT64_MAX */
+        if ((st = vr_render(s, &one, rgb, err))) goto done;
+        for (i = 0; i < n; i++) {
+            double x = rgb[i], delta = x - sum_mean[i];
+            sum_mean[i] += delta / (k + 1);
+            sum_m2[i] += delta * (x - sum_mean[i]);
+        }
+        total.samples += stats.samples;
+        total.camera_steps += stats.camera_steps;
+        total.shadow_rays += stats.shadow_rays;
+        total.shadow_steps += stats.shadow_steps;
+        total.density_lookups += stats.density_lookups;
+        if (opt && opt->progress) opt->progress(opt->progress_user, k + 1, runs);
+    }
+    for (i = 0; i < n; i++) {
+        mean[i] = (float)sum_mean[i];
+        sd[i] = (float)sqrt(sum_m2[i] / (runs - 1) * (1 + 1.0 / runs));
+    }
+    if (opt && opt->stats) *opt->stats = total;
+done:
+    free(sum_mean);
+    free(sum_m2);
+    free(rgb);
+    return st;
+}
+
 /* ======================================================================
    >>parser  One statement a line: a keyword, maybe positional values,
    then attributes "name value..." in any order, each at most once. Every
@@ -2505,8 +2566,15 @@ static void exr_quiet(exr_const_context_t ctx, exr_result_t code, const char *ms
     (void)ctx; (void)code; (void)msg;  /* volren reports its own errors */
 }
 
-static int channel_offset(const char *name)
+/* 0, 1, 2 for the channel LAYER.R, LAYER.G, LAYER.B (R, G, B when layer
+   is ""), else -1. */
+static int channel_offset(const char *name, const char *layer)
 {
+    size_t n = strlen(layer);
+    if (n) {
+        if (strncmp(name, layer, n) != 0 || name[n] != '.') return -1;
+        name += n + 1;
+    }
     return strcmp(name, "R") == 0 ? 0 : strcmp(name, "G") == 0 ? 1 : strcmp(name, "B") == 0 ? 2 : -1;
 }
 
@@ -2557,8 +2625,9 @@ done:
     }
 }
 
-/* Reads the R, G and B channels of a scanline EXR as floats. */
-static exr_result_t read_exr(exr_context_t ctx, int *width, int *height, float **out)
+/* Reads the channels LAYER.R, LAYER.G, LAYER.B (R, G, B when layer is "")
+   of a scanline EXR as floats. */
+static exr_result_t read_exr(exr_context_t ctx, const char *layer, int *width, int *height, float **out)
 {
     exr_attr_box2i_t window;
     exr_storage_t storage;
@@ -2587,7 +2656,7 @@ static exr_result_t read_exr(exr_context_t ctx, int *width, int *height, float *
         found = 0;
         for (c = 0; c < dec.channel_count; c++) {
             exr_coding_channel_info_t *ch = &dec.channels[c];
-            int offset = channel_offset(ch->channel_name);
+            int offset = channel_offset(ch->channel_name, layer);
             if (offset < 0) { ch->decode_to_ptr = NULL; continue; }  /* other layers: skipped */
             found++;
             ch->user_pixel_stride = 3 * (int32_t)sizeof(float);
@@ -2609,21 +2678,33 @@ done:
     return EXR_ERR_SUCCESS;
 }
 
-vr_status vr_read_exr(const char *path, int *width, int *height, float **rgb, vr_error *err)
+vr_status vr_read_exr_layer(const char *path, const char *layer, int *width, int *height, float **rgb,
+                            vr_error *err)
 {
     exr_context_t ctx;
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     exr_result_t rv;
+    char q[QUOTE_SIZE];
+    if (!layer) layer = "";
     init.error_handler_fn = exr_quiet;
     rv = exr_start_read(&ctx, path, &init);
     if (rv == EXR_ERR_SUCCESS) {
-        rv = read_exr(ctx, width, height, rgb);
+        rv = read_exr(ctx, layer, width, height, rgb);
         exr_finish(&ctx);
     }
     if (rv == EXR_ERR_SUCCESS) return VR_OK;
     if (rv == EXR_ERR_OUT_OF_MEMORY) return file_error(VR_ERR_NOMEM, err, path, "no memory to read it");
+    if (rv == EXR_ERR_INVALID_ARGUMENT && layer[0]) {
+        printable(layer, q, sizeof q);
+        return file_error(VR_ERR_USAGE, err, path, "it has no layer '%s' (channels %s.R, %s.G and %s.B)", q, q, q, q);
+    }
     return file_error(VR_ERR_IO, err, path, "cannot read it as an RGB scanline EXR: %s%s", exr_get_error_code_as_string(rv),
                     rv == EXR_ERR_INVALID_ARGUMENT ? " (it has no R, G and B channels)" : "");
+}
+
+vr_status vr_read_exr(const char *path, int *width, int *height, float **rgb, vr_error *err)
+{
+    return vr_read_exr_layer(path, "", width, height, rgb, err);
 }
 
 static int ends_with(const char *s, const char *suffix)
@@ -2704,14 +2785,28 @@ static const char *const aov_names[3 + VR_AOV_CHANNELS] = {
     "transmittance.R", "transmittance.G", "transmittance.B",
     "optical_depth.R", "optical_depth.G", "optical_depth.B", "steps.Y"};
 
+/* An EXR of n channels (write_exr) through a temporary file renamed over
+   path when complete; data is the caller's. */
+static vr_status write_exr_file(const char *path, int width, int height, int n, const char *const *names,
+                                const float *data, vr_error *err)
+{
+    char tmp[4096];
+    int fd, ok;
+    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) return VR_ERR_IO;
+    close(fd);
+    errno = 0;
+    ok = write_exr(tmp, width, height, n, names, data) == EXR_ERR_SUCCESS;
+    return finish_temp(path, tmp, ok, err);
+}
+
 vr_status vr_write_aov(const char *path, int width, int height, const float *rgb, const float *aov,
                        vr_error *err)
 {
     enum { N = 3 + VR_AOV_CHANNELS };
     size_t i, pixels = (size_t)width * (size_t)height;
     float *data;
-    char tmp[4096];
-    int fd, c, ok;
+    vr_status st;
+    int c;
     if (!ends_with(path, ".exr"))
         return file_error(VR_ERR_USAGE, err, path, "AOV layers need an EXR file: name it .exr");
     data = alloc(pixels * N * sizeof *data);
@@ -2721,15 +2816,32 @@ vr_status vr_write_aov(const char *path, int width, int height, const float *rgb
         for (c = 0; c < 3; c++) data[N * i + c] = rgb[3 * i + c];
         for (c = 0; c < VR_AOV_CHANNELS; c++) data[N * i + 3 + c] = aov[VR_AOV_CHANNELS * i + c];
     }
-    if ((fd = open_temp(path, tmp, sizeof tmp, err)) < 0) {
-        free(data);
-        return VR_ERR_IO;
-    }
-    close(fd);
-    errno = 0;
-    ok = write_exr(tmp, width, height, N, aov_names, data) == EXR_ERR_SUCCESS;
+    st = write_exr_file(path, width, height, N, aov_names, data, err);
     free(data);
-    return finish_temp(path, tmp, ok, err);
+    return st;
+}
+
+vr_status vr_write_mean_sd(const char *path, int width, int height, const float *mean, const float *sd,
+                           vr_error *err)
+{
+    static const char *const names[6] = {"R", "G", "B", "sd.R", "sd.G", "sd.B"};
+    size_t i, pixels = (size_t)width * (size_t)height;
+    float *data;
+    vr_status st;
+    int c;
+    if (!ends_with(path, ".exr"))
+        return file_error(VR_ERR_USAGE, err, path, "a mean with its sd layer needs an EXR file: name it .exr");
+    data = alloc(pixels * 6 * sizeof *data);
+    if (!data)
+        return file_error(VR_ERR_NOMEM, err, path, "no memory for the mean and sd of %dx%d pixels", width, height);
+    for (i = 0; i < pixels; i++)
+        for (c = 0; c < 3; c++) {
+            data[6 * i + c] = mean[3 * i + c];
+            data[6 * i + 3 + c] = sd[3 * i + c];
+        }
+    st = write_exr_file(path, width, height, 6, names, data, err);
+    free(data);
+    return st;
 }
 
 /* >>grid files: Mitsuba 3's grid volume, little-endian whatever the machine. */
@@ -2941,6 +3053,7 @@ static int cli_fail(vr_status status, const char *file, const char *fmt, ...)
 static const char usage_text[] =
     "usage: volren [options] SCENE\n"
     "       volren diff A.exr B.exr [-o heat.png]   (error of A against the reference B)\n"
+    "       volren diff --z HANDIN.exr REF.exr      (grades a render against a --runs reference)\n"
     "       volren bake SCENE MEDIUM RES OUT.vol   (a medium's density as a RES^3 grid)\n"
     "Renders a scene of spheres, boxes, point lights and participating media.\n"
     "\n"
@@ -2951,6 +3064,8 @@ static const char usage_text[] =
     "  --width N     render N pixels wide; the height keeps the scene's aspect ratio\n"
     "  --threads N   OpenMP threads (default: all cores); the image does not change\n"
     "  --seed N      random seed (default 0); same seed and spp, same image\n"
+    "  --runs N      EXR only: N renders (2.." STRING_OF(VR_MAX_RUNS) "), seeds --seed to --seed + N - 1; writes\n"
+    "                their mean as R G B and one render's noise as the layer sd.R sd.G sd.B\n"
     "  -q, --quiet   no progress bar, no summary\n"
     "  --stats       also print the work done: march steps, shadow rays, density lookups\n"
     "  --aov         EXR only: also write the integrator's terms as layers (surface,\n"
@@ -2970,7 +3085,8 @@ static const char usage_text[] =
     "and, optionally, how rays are marched (the defaults, and what to try):\n"
     "  march step 0.05 shadow_step 0.1      # jitter off | light_cache 64 | transmittance ratio\n"
     "\n"
-    "Exit status: 0 ok, 1 I/O or render failure, 2 bad usage or scene.\n"
+    "Exit status: 0 ok, 1 I/O or render failure, 2 bad usage or scene; diff --z:\n"
+    "0 the hand-in passes, 1 it fails (or cannot be read), 2 bad usage.\n"
     "Docs: README.md, docs/scene-format.md (every keyword), docs/theory.md (the physics),\n"
     "docs/assignments.md (make assignment: the student tree).\n";
 
@@ -3141,6 +3257,84 @@ static int diff_images(const char *a_path, const char *b_path, const char *heat_
     return status;
 }
 
+/* The grading test of volren diff --z (docs/testing.md, "Grading hand-ins"):
+   a hand-in passes when at least Z_PASS_FRACTION of its pixels have
+   |z| < Z_PIXEL in R, G and B, and the image-wide z of each channel has
+   |Z| < Z_IMAGE. Per value z = (handin - mean) / sd; a value whose sd is 0
+   (no noise: the background, say) must match within Z_NOISELESS relative.
+   The image-wide Z = sum(handin - mean) / sqrt(sum sd^2) sees a small
+   change everywhere, which no single pixel's noise would reveal. */
+#define Z_PIXEL         4.5
+#define Z_PASS_FRACTION 0.995
+#define Z_IMAGE         5.0
+#define Z_NOISELESS     1e-5
+
+/* volren diff --z HANDIN.exr REF.exr: one line, PASS or FAIL and why;
+   returns 0 on pass, 1 on fail. */
+static int diff_z(const char *handin_path, const char *ref_path)
+{
+    float *x = NULL, *mean = NULL, *sd = NULL;
+    int wx, hx, wm, hm, ws, hs, c, status, passed = 0, worst = 0;
+    double sum_d[3] = {0, 0, 0}, sum_var[3] = {0, 0, 0}, Z[3], fraction;
+    char qh[QUOTE_SIZE], qr[QUOTE_SIZE], why[128];
+    size_t i, pixels;
+    vr_error err;
+    vr_status st = vr_read_exr(handin_path, &wx, &hx, &x, &err);
+    if (!st) st = vr_read_exr(ref_path, &wm, &hm, &mean, &err);
+    if (!st) st = vr_read_exr_layer(ref_path, "sd", &ws, &hs, &sd, &err);
+    printable(handin_path, qh, sizeof qh);
+    printable(ref_path, qr, sizeof qr);
+    if (st == VR_ERR_USAGE) {
+        status = cli_fail(st, ref_path, "no sd layer to grade against: a reference is made with "
+                          "volren --runs 64 -o %s SCENE", qr);
+        goto done;
+    }
+    if (st) {
+        status = cli_report(st, &err);
+        goto done;
+    }
+    if (wx != wm || hx != hm || ws != wm || hs != hm) {
+        status = cli_fail(VR_ERR_USAGE, handin_path, "%dx%d pixels, but the reference %s has %dx%d; render the "
+                          "hand-in at the scene's own size (no --width)", wx, hx, qr, wm, hm);
+        goto done;
+    }
+    pixels = (size_t)wx * (size_t)hx;
+    for (i = 0; i < pixels; i++) {
+        int ok = 1;
+        for (c = 0; c < 3; c++) {
+            size_t v = 3 * i + (size_t)c;
+            double d = (double)x[v] - mean[v], sigma = sd[v];
+            if (sigma > 0) ok &= fabs(d) < Z_PIXEL * sigma;
+            else ok &= fabs(d) <= Z_NOISELESS * (fabs((double)mean[v]) + 1e-6);  /* noiseless value */
+            sum_d[c] += d;
+            sum_var[c] += sigma * sigma;
+        }
+        passed += ok;
+    }
+    fraction = (double)passed / (double)pixels;
+    for (c = 0; c < 3; c++) {
+        Z[c] = sum_var[c] > 0 ? sum_d[c] / sqrt(sum_var[c]) : (sum_d[c] == 0 ? 0 : HUGE_VAL);
+        if (!(fabs(Z[c]) < fabs(Z[worst]))) worst = c;
+    }
+    status = fraction >= Z_PASS_FRACTION && fabs(Z[0]) < Z_IMAGE && fabs(Z[1]) < Z_IMAGE && fabs(Z[2]) < Z_IMAGE
+           ? 0 : 1;
+    if (status == 0) snprintf(why, sizeof why, "PASS");
+    else if (fraction < Z_PASS_FRACTION && fabs(Z[worst]) < Z_IMAGE)
+        snprintf(why, sizeof why, "FAIL (too few pixels within |z| < %.1f)", Z_PIXEL);
+    else if (fraction < Z_PASS_FRACTION)
+        snprintf(why, sizeof why, "FAIL (too few pixels within |z| < %.1f, and image z of %c is %.2f)", Z_PIXEL,
+                 "RGB"[worst], Z[worst]);
+    else snprintf(why, sizeof why, "FAIL (image z of %c is %.2f)", "RGB"[worst], Z[worst]);
+    printf("%s: %s against %s: %.2f%% of %lu pixels have |z| < %.1f (%.1f%% needed), image z R %.2f G %.2f B %.2f "
+           "(|z| < %.0f needed)\n", why, qh, qr, 100 * fraction, (unsigned long)pixels, Z_PIXEL,
+           100 * Z_PASS_FRACTION, Z[0], Z[1], Z[2], Z_IMAGE);
+done:
+    free(x);
+    free(mean);
+    free(sd);
+    return status;
+}
+
 /* The first object that holds the medium named name, or NULL. */
 static const vr_object *holder_of(const vr_scene *s, const char *name)
 {
@@ -3211,18 +3405,23 @@ int vr_main(int argc, char **argv)
     vr_scene *scene = NULL;
     vr_error err;
     vr_status st;
-    float *rgb = NULL;
+    float *rgb = NULL, *sd = NULL;  /* sd: the noise layer of --runs */
     progress_bar bar;
     struct sigaction sa, old_int, old_term;
-    int quiet = 0, show_stats = 0, aov = 0, i, spp, threads = 1, width = 0, status = 0;
+    int quiet = 0, show_stats = 0, aov = 0, runs = 0, i, spp, threads = 1, width = 0, status = 0;
     vr_stats stats;
     double seconds;
     long value;
 
     memset(&opt, 0, sizeof opt);
     if (argc >= 2 && strcmp(argv[1], "diff") == 0) {
+        if (argc >= 3 && strcmp(argv[2], "--z") == 0) {
+            if (argc != 5) return cli_fail(VR_ERR_USAGE, NULL, "usage: volren diff --z HANDIN.exr REF.exr");
+            return diff_z(argv[3], argv[4]);
+        }
         if (!(argc == 4 || (argc == 6 && strcmp(argv[4], "-o") == 0)))
-            return cli_fail(VR_ERR_USAGE, NULL, "usage: volren diff A.exr B.exr [-o heat.png]");
+            return cli_fail(VR_ERR_USAGE, NULL, "usage: volren diff A.exr B.exr [-o heat.png] "
+                            "or volren diff --z HANDIN.exr REF.exr");
         return diff_images(argv[2], argv[3], argc == 6 ? argv[5] : NULL);
     }
     if (argc >= 2 && strcmp(argv[1], "bake") == 0) {
@@ -3255,6 +3454,10 @@ int vr_main(int argc, char **argv)
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_SIDE, &value))
                 return cli_fail(VR_ERR_USAGE, NULL, "--width needs a whole number from 1 to %d", VR_MAX_SIDE);
             width = (int)value;
+        } else if (strcmp(a, "--runs") == 0) {
+            if (!has_value || !parse_count(argv[++i], 2, VR_MAX_RUNS, &value))
+                return cli_fail(VR_ERR_USAGE, NULL, "--runs needs a whole number from 2 to %d", VR_MAX_RUNS);
+            runs = (int)value;
         } else if (strcmp(a, "--threads") == 0) {
             if (!has_value || !parse_count(argv[++i], 1, VR_MAX_THREADS, &value))
                 return cli_fail(VR_ERR_USAGE, NULL, "--threads needs a whole number from 1 to %d", VR_MAX_THREADS);
@@ -3293,6 +3496,12 @@ int vr_main(int argc, char **argv)
     if (aov && !ends_with(out_path, ".exr"))
         return cli_fail(VR_ERR_USAGE, NULL, "--aov writes layers, which need an EXR file: use -o NAME.exr, not '%s'",
                         printable(out_path, q, sizeof q));
+    if (runs && !ends_with(out_path, ".exr"))
+        return cli_fail(VR_ERR_USAGE, NULL, "--runs writes a mean and its sd layer, which need an EXR file: "
+                        "use -o NAME.exr, not '%s'", printable(out_path, q, sizeof q));
+    if (runs && aov)
+        return cli_fail(VR_ERR_USAGE, NULL, "--runs and --aov do not go together: render the layers of one seed "
+                        "without --runs");
     if (!folder_writable(out_path))
         return cli_fail(VR_ERR_IO, out_path, "cannot write to its folder: %s", strerror(errno));
 
@@ -3310,11 +3519,13 @@ int vr_main(int argc, char **argv)
     }
     rgb = alloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *rgb);
     if (aov) opt.aov = alloc((size_t)scene->width * (size_t)scene->height * VR_AOV_CHANNELS * sizeof *opt.aov);
-    if (!rgb || (aov && !opt.aov)) {
+    if (runs) sd = alloc((size_t)scene->width * (size_t)scene->height * 3 * sizeof *sd);
+    if (!rgb || (aov && !opt.aov) || (runs && !sd)) {
         status = cli_fail(VR_ERR_NOMEM, NULL, "no memory for a %dx%d image%s", scene->width, scene->height,
-                          aov ? " and its layers" : "");
+                          aov ? " and its layers" : runs ? " and its sd layer" : "");
         free(rgb);
         free(opt.aov);
+        free(sd);
         vr_scene_free(scene);
         return status;
     }
@@ -3334,11 +3545,12 @@ int vr_main(int argc, char **argv)
         opt.progress = draw_progress;
         opt.progress_user = &bar;
     }
-    st = vr_render(scene, &opt, rgb, &err);
+    st = runs ? vr_render_runs(scene, &opt, runs, rgb, sd, &err) : vr_render(scene, &opt, rgb, &err);
     seconds = seconds_since(&bar.start);
     if (st == VR_OK)
-        st = aov ? vr_write_aov(out_path, scene->width, scene->height, rgb, opt.aov, &err)
-                 : vr_write_image(out_path, scene->width, scene->height, rgb, &err);
+        st = runs ? vr_write_mean_sd(out_path, scene->width, scene->height, rgb, sd, &err)
+           : aov  ? vr_write_aov(out_path, scene->width, scene->height, rgb, opt.aov, &err)
+                  : vr_write_image(out_path, scene->width, scene->height, rgb, &err);
     sigaction(SIGINT, &old_int, NULL);
     sigaction(SIGTERM, &old_term, NULL);
 
@@ -3351,6 +3563,12 @@ int vr_main(int argc, char **argv)
         status = cli_fail(st, NULL, "interrupted; %s was not written", printable(out_path, q, sizeof q));
     } else if (st) {
         status = cli_report(st, &err);
+    } else if (!quiet && runs) {
+        double samples = (double)scene->width * scene->height * spp * runs;
+        fprintf(stderr, "volren: wrote %s (the mean and sd of %d runs, seeds %llu to %llu, %dx%d, %d spp) in %.2f s, "
+                "%.2f M samples/s, %d thread%s\n", printable(out_path, q, sizeof q), runs,
+                (unsigned long long)opt.seed, (unsigned long long)(opt.seed + (uint64_t)(runs - 1)), scene->width,
+                scene->height, spp, seconds, samples / seconds / 1e6, threads, threads == 1 ? "" : "s");
     } else if (!quiet) {
         double samples = (double)scene->width * scene->height * spp;
         fprintf(stderr, "volren: wrote %s (%dx%d, %d spp) in %.2f s, %.2f M samples/s, %d thread%s\n",
@@ -3366,6 +3584,7 @@ int vr_main(int argc, char **argv)
     }
     free(rgb);
     free(opt.aov);
+    free(sd);
     vr_scene_free(scene);
     return status;
 }

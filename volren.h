@@ -14,6 +14,8 @@
        make run                               # renders scenes/default.scene
        ./volren -o fog.exr scenes/fog-shafts.scene    # linear float EXR
        ./volren diff a.exr b.exr -o heat.png  # errors of a against b
+       ./volren --runs 64 -o ref.exr SCENE    # mean of 64 seeds, and an sd layer
+       ./volren diff --z mine.exr ref.exr     # graded: exit 0 pass, 1 fail
        ./volren bake SCENE MEDIUM 64 out.vol  # a density as a voxel grid
        make test                              # the cmocka suite and more
 
@@ -86,6 +88,7 @@
 #define VR_MAX_CACHE_NODES (1L << 25) /* light cache nodes in all (x 12 bytes: 384 MiB) */
 #define VR_MAX_THREADS     1024      /* OpenMP threads of volren --threads */
 #define VR_MAX_BAKE_RES    406       /* voxels per axis of volren bake: 406^3 <= VR_MAX_GRID_VOXELS */
+#define VR_MAX_RUNS        4096      /* renders of volren --runs (a reference with its noise) */
 
 /* >>status: one list, so codes, exit codes and messages cannot drift apart.
    X(code, process exit status, message) */
@@ -258,6 +261,18 @@ typedef struct {
    each fills err (file ""). */
 vr_status vr_render(const vr_scene *scene, const vr_options *opt, float *rgb, vr_error *err);
 
+/* Renders runs (2..VR_MAX_RUNS) images with seeds opt->seed, opt->seed + 1,
+   ..., opt->seed + runs - 1 (wrapping past UINT64_MAX) and writes their
+   per-pixel mean to mean and, to sd, the standard deviation of one render's
+   pixel minus that mean: s * sqrt(1 + 1/runs), s the runs' sample standard
+   deviation (n - 1). mean and sd hold width * height * 3 floats each.
+   opt->progress is called after each run (done, runs) instead of each
+   row; opt->aov is ignored; opt->stats receives the sum over the runs.
+   VR_ERR_USAGE for runs out of range, else as vr_render (NOMEM for the
+   sums); mean and sd are incomplete on failure. */
+vr_status vr_render_runs(const vr_scene *scene, const vr_options *opt, int runs, float *mean, float *sd,
+                         vr_error *err);
+
 /* Writes an image; the format follows the extension: ".png" is 8-bit sRGB
    (radiance clamped to [0, 1]), ".exr" is 32-bit float linear RGB (ZIP).
    The data go to a temporary file in the same folder that is renamed over
@@ -272,10 +287,22 @@ vr_status vr_write_image(const char *path, int width, int height,
 vr_status vr_write_aov(const char *path, int width, int height, const float *rgb, const float *aov,
                        vr_error *err);
 
+/* Writes an EXR of the mean R G B and the layer sd.R sd.G sd.B (from
+   vr_render_runs), like vr_write_image. VR_ERR_USAGE when path does not
+   end in .exr. */
+vr_status vr_write_mean_sd(const char *path, int width, int height, const float *mean, const float *sd,
+                           vr_error *err);
+
 /* Reads the R, G, B channels of a scanline EXR (any pixel type, converted
    to float; other channels are ignored). On success allocates *rgb
    (width * height * 3 floats, free with free()). VR_ERR_IO otherwise. */
 vr_status vr_read_exr(const char *path, int *width, int *height, float **rgb, vr_error *err);
+
+/* As vr_read_exr, for the channels LAYER.R, LAYER.G, LAYER.B (layer "sd"
+   reads sd.R sd.G sd.B; NULL or "" reads R G B): VR_ERR_USAGE when the file
+   reads but lacks one of them, VR_ERR_IO when it cannot be read. */
+vr_status vr_read_exr_layer(const char *path, const char *layer, int *width, int *height, float **rgb,
+                            vr_error *err);
 
 /* Reads a Mitsuba 3 grid volume (.vol): "VOL", version 3, encoding 1
    (float32), xres, yres, zres, 1 channel, a bounding box (ignored), then
@@ -293,8 +320,11 @@ vr_status vr_grid_write(const char *path, const int size[3], const float *values
 /* 1 when path ends in .png or .exr (any case), else 0. */
 int vr_image_format_known(const char *path);
 
-/* The command-line program; returns the process exit status. main() calls
-   it; compile with -DVR_NO_MAIN to link volren.c into tests. */
+/* The command-line program; returns the process exit status: 0 ok, 1 I/O
+   or render failure, 2 bad usage or scene; volren diff --z HANDIN REF
+   gives 0 when the hand-in passes, 1 when it fails (or cannot be read), 2
+   on bad usage. main() calls it; compile with -DVR_NO_MAIN to link
+   volren.c into tests. */
 int vr_main(int argc, char **argv);
 
 #endif /* VOLREN_H */
