@@ -50,7 +50,8 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators
+.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check pictures doc-links estimators \
+        handin-references handin-check
 SHELL = /bin/bash
 
 all: volren
@@ -125,6 +126,7 @@ test: volren scenes $(TEST_BUILDS)
 	@echo "== a small render under valgrind (a baseline build)"
 	valgrind -q --error-exitcode=1 --leak-check=full ./tests/volren_valgrind -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
 	@$(MAKE) --no-print-directory assignment-check
+	@$(MAKE) --no-print-directory handin-check
 	@$(MAKE) --no-print-directory fuzz
 
 # Compares the shadow-ray estimators (march transmittance quadrature|ratio) on
@@ -179,6 +181,24 @@ references: volren scenes
 	@mkdir -p tests/reference
 	@for s in scenes/*.scene; do n=$$(basename $$s .scene); echo "tests/reference/$$n.exr"; \
 	  ./volren -q --width $(REF_WIDTH) --spp $(REF_SPP) --seed 977 -o tests/reference/$$n.exr $$s || exit 1; done
+
+# The hand-ins (docs/testing.md, "Grading hand-ins"): each scenes/handin/NAME.scene
+# at its own size and spp, graded by volren diff --z against
+# tests/reference/handin/NAME.exr, the mean and sd of HANDIN_RUNS renders
+# with seeds from HANDIN_REF_SEED on (about 3 minutes on 2 cores).
+HANDIN_RUNS     = 256
+HANDIN_REF_SEED = 1000000
+handin-references: volren scenes
+	@mkdir -p tests/reference/handin
+	@for s in scenes/handin/*.scene; do n=$$(basename $$s .scene); echo "tests/reference/handin/$$n.exr"; \
+	  ./volren -q --runs $(HANDIN_RUNS) --seed $(HANDIN_REF_SEED) -o tests/reference/handin/$$n.exr $$s || exit 1; done
+
+# Each hand-in rendered once with seed HANDIN_SEED, as a student renders
+# it, must pass against its reference (a few seconds).
+HANDIN_SEED ?= 4242
+handin-check: volren scenes
+	@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z"
+	tests/handin.sh check $(HANDIN_SEED)
 
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md and the README's pictures to
