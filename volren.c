@@ -3262,12 +3262,14 @@ static int diff_images(const char *a_path, const char *b_path, const char *heat_
    |z| < Z_PIXEL in R, G and B, and the image-wide z of each channel has
    |Z| < Z_IMAGE. Per value z = (handin - mean) / sd; a value whose sd is 0
    (no noise: the background, say) must match within Z_NOISELESS relative.
-   The image-wide Z = sum(handin - mean) / sqrt(sum sd^2) sees a small
-   change everywhere, which no single pixel's noise would reveal. */
+   The image-wide Z = sum(handin - mean) / sqrt(sum sd^2), over the values
+   with sd > 0, sees a small change everywhere, which no single pixel's
+   noise would reveal. */
 #define Z_PIXEL         4.5
 #define Z_PASS_FRACTION 0.995
 #define Z_IMAGE         5.0
 #define Z_NOISELESS     1e-5
+#define Z_NOISELESS_MIN 1e-6  /* radiance: below it Z_NOISELESS counts as absolute, so 0 need not match 0 exactly */
 
 /* volren diff --z HANDIN.exr REF.exr: one line, PASS or FAIL and why;
    returns 0 on pass, 1 on fail. */
@@ -3304,16 +3306,19 @@ static int diff_z(const char *handin_path, const char *ref_path)
         for (c = 0; c < 3; c++) {
             size_t v = 3 * i + (size_t)c;
             double d = (double)x[v] - mean[v], sigma = sd[v];
-            if (sigma > 0) ok &= fabs(d) < Z_PIXEL * sigma;
-            else ok &= fabs(d) <= Z_NOISELESS * (fabs((double)mean[v]) + 1e-6);  /* noiseless value */
-            sum_d[c] += d;
-            sum_var[c] += sigma * sigma;
+            if (sigma > 0) {
+                ok &= fabs(d) < Z_PIXEL * sigma;
+                sum_d[c] += d;
+                sum_var[c] += sigma * sigma;
+            } else {
+                ok &= fabs(d) <= Z_NOISELESS * (fabs((double)mean[v]) + Z_NOISELESS_MIN);
+            }
         }
         passed += ok;
     }
     fraction = (double)passed / (double)pixels;
     for (c = 0; c < 3; c++) {
-        Z[c] = sum_var[c] > 0 ? sum_d[c] / sqrt(sum_var[c]) : (sum_d[c] == 0 ? 0 : HUGE_VAL);
+        Z[c] = sum_var[c] > 0 ? sum_d[c] / sqrt(sum_var[c]) : 0;  /* no noise: the pixels' test alone */
         if (!(fabs(Z[c]) < fabs(Z[worst]))) worst = c;
     }
     status = fraction >= Z_PASS_FRACTION && fabs(Z[0]) < Z_IMAGE && fabs(Z[1]) < Z_IMAGE && fabs(Z[2]) < Z_IMAGE
