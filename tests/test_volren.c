@@ -2327,6 +2327,180 @@ static void signals_during_a_render_should_leave_the_old_image(void **state)
     unlink(scene); unlink(out);
 }
 
+/* ----------------------------------------------------------------------
+   Grading hand-ins (docs/testing.md, "Grading hand-ins"): volren --runs N
+   writes the mean of N seeds and an sd layer, the noise of one render
+   against that mean; volren diff --z grades a render by its z per pixel.
+   ---------------------------------------------------------------------- */
+
+/* run_cli, with what it writes to stdout caught in out (size bytes). */
+static int run_cli_stdout(char *out, size_t size, const char *first, ...)
+{
+    char path[128];
+    FILE *f;
+    va_list ap;
+    int saved, fd, status;
+    size_t n;
+    snprintf(path, sizeof path, "%s/stdout.txt", tmpdir);
+    fflush(stdout);
+    saved = dup(1);
+    fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    assert_true(saved >= 0 && fd >= 0);
+    dup2(fd, 1);
+    close(fd);
+    va_start(ap, first);
+    status = run_cli_list(first, ap);
+    va_end(ap);
+    fflush(stdout);
+    dup2(saved, 1);
+    close(saved);
+    f = fopen(path, "rb");
+    assert_non_null(f);
+    n = fread(out, 1, size - 1, f);
+    out[n] = '\0';
+    fclose(f);
+    unlink(path);
+    return status;
+}
+
+static void runs_should_write_the_mean_and_sd_of_the_renders(void **state)
+{
+    enum { RUNS_N = 5 };
+    char scene[128], exr[128];
+    vr_scene *s;
+    vr_error err;
+    vr_options opt;
+    float *mean = NULL, *sd = NULL, *rgb[RUNS_N];
+    int w, h, ws, hs, k, noisy = 0;
+    size_t i, n;
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/runs.scene", tmpdir);
+    snprintf(exr, sizeof exr, "%s/runs.exr", tmpdir);
+    write_file(scene, "image 12 9\nspp 2\ncamera eye 0 1 5 target 0 0 0\nbackground 0.2 0.3 0.4\n"
+                      "light point position 0 3 0 intensity 5 5 5\n"
+                      "medium fog sigma_a 0.1 0.2 0.3 sigma_s 1 1 1 density noise\n"
+                      "sphere center 0 0 0 radius 1 medium fog\n");
+    assert_int_equal(run_cli("-q", "--runs", "5", "--seed", "11", "-o", exr, scene, NULL), 0);
+    assert_int_equal(vr_read_exr(exr, &w, &h, &mean, &err), VR_OK);
+    assert_int_equal(vr_read_exr_layer(exr, "sd", &ws, &hs, &sd, &err), VR_OK);
+    assert_int_equal(w, 12); assert_int_equal(h, 9); assert_int_equal(ws, 12); assert_int_equal(hs, 9);
+    assert_int_equal(vr_scene_load(scene, &s, &err), VR_OK);
+    n = (size_t)w * (size_t)h * 3;
+    memset(&opt, 0, sizeof opt);
+    for (k = 0; k < RUNS_N; k++) {  /* the same renders, by hand: seeds 11..15 */
+        rgb[k] = malloc(n * sizeof *rgb[k]);
+        opt.seed = 11 + (uint64_t)k;
+        assert_int_equal(vr_render(s, &opt, rgb[k], &err), VR_OK);
+    }
+    for (i = 0; i < n; i++) {
+        double m = 0, ss = 0, sd_expected;
+        for (k = 0; k < RUNS_N; k++) m += rgb[k][i];
+        m /= RUNS_N;
+        for (k = 0; k < RUNS_N; k++) ss += (rgb[k][i] - m) * (rgb[k][i] - m);
+        sd_expected = sqrt(ss / (RUNS_N - 1)) * sqrt(1 + 1.0 / RUNS_N);  /* one render's pixel minus the mean */
+        assert_float_equal(mean[i], m, 1e-6 * fabs(m) + 1e-9);
+        assert_float_equal(sd[i], sd_expected, 1e-5 * sd_expected + 1e-9);
+        noisy += sd_expected > 0.01 * m;
+    }
+    assert_true(noisy > (int)(n / 10));  /* the test has noise to measure */
+    assert_int_equal(run_cli("-q", "--runs", "2", "-o", exr, scene, NULL), 0);  /* the fewest */
+    for (k = 0; k < RUNS_N; k++) free(rgb[k]);
+    free(mean); free(sd);
+    vr_scene_free(s);
+    unlink(scene); unlink(exr);
+    assert_int_equal(files_in(tmpdir), 0);  /* no temporary file left */
+}
+
+/* A hand-in scene with its committed reference: another seed passes, the
+   same render 3% brighter fails; a reference without noise needs 1e-5. */
+static void diff_z_should_pass_another_seed_and_fail_a_scaled_image(void **state)
+{
+    const char *ref = "tests/reference/handin/emission.exr";
+    char exr[128], flat[128], out[1024];
+    float *rgb = NULL, *sd;
+    int w, h, status;
+    size_t i, n;
+    vr_error err;
+    (void)state;
+    snprintf(exr, sizeof exr, "%s/handin.exr", tmpdir);
+    snprintf(flat, sizeof flat, "%s/flat.exr", tmpdir);
+    assert_int_equal(run_cli("-q", "--seed", "31337", "-o", exr, "scenes/handin/emission.scene", NULL), 0);
+    status = run_cli_stdout(out, sizeof out, "diff", "--z", exr, ref, NULL);
+    if (status != 0 || strncmp(out, "PASS: ", 6) != 0 || strchr(out, '\n') != out + strlen(out) - 1)
+        fail_msg("another seed: status %d, '%s'", status, out);
+    assert_int_equal(vr_read_exr(exr, &w, &h, &rgb, &err), VR_OK);
+    n = (size_t)w * (size_t)h * 3;
+    for (i = 0; i < n; i++) rgb[i] *= 1.03f;
+    assert_int_equal(vr_write_image(exr, w, h, rgb, &err), VR_OK);
+    status = run_cli_stdout(out, sizeof out, "diff", "--z", exr, ref, NULL);
+    if (status != 1 || strncmp(out, "FAIL (", 6) != 0 || strchr(out, '\n') != out + strlen(out) - 1)
+        fail_msg("3%% brighter: status %d, '%s'", status, out);
+    /* sd = 0 everywhere: within 1e-5 relative passes, 1e-4 fails */
+    sd = calloc(n, sizeof *sd);
+    assert_int_equal(vr_write_mean_sd(flat, w, h, rgb, sd, &err), VR_OK);
+    for (i = 0; i < n; i++) rgb[i] *= 1 + 1e-6f;
+    assert_int_equal(vr_write_image(exr, w, h, rgb, &err), VR_OK);
+    assert_int_equal(run_cli_stdout(out, sizeof out, "diff", "--z", exr, flat, NULL), 0);
+    for (i = 0; i < n; i++) rgb[i] *= 1 + 1e-4f;
+    assert_int_equal(vr_write_image(exr, w, h, rgb, &err), VR_OK);
+    assert_int_equal(run_cli_stdout(out, sizeof out, "diff", "--z", exr, flat, NULL), 1);
+    free(rgb); free(sd);
+    unlink(exr); unlink(flat);
+}
+
+static void runs_and_diff_z_misuse_should_give_one_line_and_exit_2(void **state)
+{
+    char scene[128], exr[128], png[128], small[128], err[1024];
+    (void)state;
+    snprintf(scene, sizeof scene, "%s/tiny.scene", tmpdir);
+    snprintf(exr, sizeof exr, "%s/plain.exr", tmpdir);
+    snprintf(png, sizeof png, "%s/plain.png", tmpdir);
+    snprintf(small, sizeof small, "%s/small.exr", tmpdir);
+    write_file(scene, tiny_scene);
+    assert_int_equal(run_cli("-q", "-o", exr, scene, NULL), 0);  /* R G B and no sd layer */
+    assert_int_equal(run_cli("-q", "--width", "4", "--runs", "2", "-o", small, scene, NULL), 0);
+#define assert_misuse(piece, ...)                                                                \
+    do {                                                                                         \
+        int status_ = run_cli_stderr(err, sizeof err, __VA_ARGS__, NULL);                        \
+        if (status_ != 2 || !one_printable_line(err) || !strstr(err, piece))                     \
+            fail_msg("status %d, '%s' (expected 2 and one line with '%s')", status_, err, piece); \
+    } while (0)
+    assert_misuse("volren --runs 64 -o", "diff", "--z", exr, exr);      /* no sd layer: how to make one */
+    assert_misuse("render the hand-in at the scene's own size", "diff", "--z", exr, small);
+    assert_misuse("usage: volren diff --z HANDIN.exr REF.exr", "diff", "--z", exr);
+    assert_misuse("usage: volren diff --z HANDIN.exr REF.exr", "diff", "--z", exr, exr, exr);
+    assert_misuse("need an EXR file: use -o NAME.exr", "--runs", "4", "-o", png, scene);
+    assert_misuse("need an EXR file: use -o NAME.exr", "--runs", "4", scene);  /* the default is .png */
+    assert_misuse("from 2 to " STRING_OF(VR_MAX_RUNS), "--runs", "1", "-o", exr, scene);
+    assert_misuse("from 2 to " STRING_OF(VR_MAX_RUNS), "--runs", "4097", "-o", exr, scene);
+    assert_misuse("do not go together", "--runs", "4", "--aov", "-o", exr, scene);
+#undef assert_misuse
+    assert_int_equal(run_cli_stderr(err, sizeof err, "diff", "--z", png, small, NULL), 1);  /* unreadable: 1 */
+    assert_true(one_printable_line(err));
+    unlink(scene); unlink(exr); unlink(small);
+    assert_int_equal(files_in(tmpdir), 0);
+}
+
+static void runs_and_its_files_should_report_each_failed_allocation(void **state)
+{
+    vr_scene *s = scene_of(PUFF_SCENE);
+    size_t n = (size_t)24 * 18 * 3;
+    float *mean = calloc(n, sizeof *mean), *sd = calloc(n, sizeof *sd), *back = NULL;
+    char exr[128];
+    int w, h;
+    vr_error err;
+    (void)state;
+    snprintf(exr, sizeof exr, "%s/nomem.exr", tmpdir);
+    assert_each_failed_allocation_reported(vr_render_runs(s, NULL, 3, mean, sd, &err), err);
+    assert_each_failed_allocation_reported(vr_write_mean_sd(exr, 24, 18, mean, sd, &err), err);
+    assert_each_failed_allocation_reported(vr_read_exr_layer(exr, "sd", &w, &h, &back, &err), err);
+    assert_int_equal(vr_render_runs(s, NULL, 1, mean, sd, &err), VR_ERR_USAGE);
+    free(mean); free(sd); free(back);
+    vr_scene_free(s);
+    unlink(exr);
+    assert_int_equal(files_in(tmpdir), 0);
+}
+
 /* ./tests/test_volren [PATTERN]: all tests, or those whose name matches
    the glob PATTERN (tests/assignment.sh runs one assignment's tests). */
 int main(int argc, char **argv)
@@ -2399,6 +2573,10 @@ int main(int argc, char **argv)
         cmocka_unit_test(cli_usage_errors_should_name_the_limits),
         cmocka_unit_test(cli_should_report_each_failed_allocation_in_one_line),
         cmocka_unit_test(signals_during_a_render_should_leave_the_old_image),
+        cmocka_unit_test(runs_should_write_the_mean_and_sd_of_the_renders),
+        cmocka_unit_test(diff_z_should_pass_another_seed_and_fail_a_scaled_image),
+        cmocka_unit_test(runs_and_diff_z_misuse_should_give_one_line_and_exit_2),
+        cmocka_unit_test(runs_and_its_files_should_report_each_failed_allocation),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, setup_tmpdir, teardown_tmpdir);
