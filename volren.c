@@ -22,10 +22,10 @@
      >>cache       the light cache: the media's optical depth on a grid
    Part III, the framework.
      >>errors      messages and allocations
-     >>render      a pixel's samples, the parallel render loop
+     >>render      a pixel's samples, the parallel render loop, runs of seeds
      >>parser      scene text to vr_scene, with FILE:LINE errors
      >>output      PNG and EXR, written atomically (and >>grid files, .vol)
-     >>cli         the command line: render, diff, bake */
+     >>cli         the command line: render, diff (and diff --z, the grading), bake */
 #define _POSIX_C_SOURCE 200809L
 #include "volren.h"
 
@@ -1773,8 +1773,8 @@ vr_status vr_render(const vr_scene *s, const vr_options *opt, float *rgb, vr_err
      M2_k   = M2_{k-1} + (x_k - mean_{k-1}) (x_k - mean_k)
    which keeps the variance accurate where it is small against the mean.
    A hand-in x is another render, so x - mean has the variance
-   s^2 (1 + 1/runs): its own noise and the mean's (docs/testing.md,
-   "Grading hand-ins"). */
+   sigma^2 (1 + 1/runs), its own noise and the mean's, with sigma^2
+   estimated by M2 / (runs - 1) (docs/testing.md, "Grading hand-ins"). */
 vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, float *mean, float *sd,
                          vr_error *err)
 {
@@ -1782,7 +1782,7 @@ vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, flo
     vr_options one;
     vr_stats stats, total;
     vr_status st = VR_OK;
-    double *sum_mean, *sum_m2;
+    double *running_mean, *m2;
     float *rgb;
     int k;
     if (runs < 2 || runs > VR_MAX_RUNS)
@@ -1793,10 +1793,10 @@ vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, flo
     one.aov = NULL;
     one.stats = &stats;
     memset(&total, 0, sizeof total);
-    sum_mean = alloc_zeroed(n, sizeof *sum_mean);
-    sum_m2 = alloc_zeroed(n, sizeof *sum_m2);
+    running_mean = alloc_zeroed(n, sizeof *running_mean);
+    m2 = alloc_zeroed(n, sizeof *m2);
     rgb = alloc(n * sizeof *rgb);
-    if (!sum_mean || !sum_m2 || !rgb) {
+    if (!running_mean || !m2 || !rgb) {
         st = file_error(VR_ERR_NOMEM, err, NULL, "no memory for the sums of %d runs of %dx%d pixels", runs, s->width,
                         s->height);
         goto done;
@@ -1805,9 +1805,9 @@ vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, flo
         one.seed = (opt ? opt->seed : 0) + (uint64_t)k;  /* unsigned: wraps past UINT64_MAX */
         if ((st = vr_render(s, &one, rgb, err))) goto done;
         for (i = 0; i < n; i++) {
-            double x = rgb[i], delta = x - sum_mean[i];
-            sum_mean[i] += delta / (k + 1);
-            sum_m2[i] += delta * (x - sum_mean[i]);
+            double x = rgb[i], delta = x - running_mean[i];
+            running_mean[i] += delta / (k + 1);
+            m2[i] += delta * (x - running_mean[i]);
         }
         total.samples += stats.samples;
         total.camera_steps += stats.camera_steps;
@@ -1817,13 +1817,13 @@ vr_status vr_render_runs(const vr_scene *s, const vr_options *opt, int runs, flo
         if (opt && opt->progress) opt->progress(opt->progress_user, k + 1, runs);
     }
     for (i = 0; i < n; i++) {
-        mean[i] = (float)sum_mean[i];
-        sd[i] = (float)sqrt(sum_m2[i] / (runs - 1) * (1 + 1.0 / runs));
+        mean[i] = (float)running_mean[i];
+        sd[i] = (float)sqrt(m2[i] / (runs - 1) * (1 + 1.0 / runs));
     }
     if (opt && opt->stats) *opt->stats = total;
 done:
-    free(sum_mean);
-    free(sum_m2);
+    free(running_mean);
+    free(m2);
     free(rgb);
     return st;
 }
