@@ -3281,11 +3281,16 @@ static int diff_z(const char *handin_path, const char *ref_path)
     char qh[QUOTE_SIZE], qr[QUOTE_SIZE], why[128];
     size_t i, pixels;
     vr_error err;
-    vr_status st = vr_read_exr(handin_path, &wx, &hx, &x, &err);
-    if (!st) st = vr_read_exr(ref_path, &wm, &hm, &mean, &err);
-    if (!st) st = vr_read_exr_layer(ref_path, "sd", &ws, &hs, &sd, &err);
+    vr_status st;
     printable(handin_path, qh, sizeof qh);
     printable(ref_path, qr, sizeof qr);
+    /* a PNG's 8-bit sRGB is clamped and rounded: its z would measure the rounding */
+    if (!ends_with(handin_path, ".exr") || !ends_with(ref_path, ".exr"))
+        return cli_fail(VR_ERR_USAGE, NULL, "diff --z grades EXR files, not '%s': render the hand-in with "
+                        "volren -o NAME.exr SCENE", ends_with(handin_path, ".exr") ? qr : qh);
+    st = vr_read_exr(handin_path, &wx, &hx, &x, &err);
+    if (!st) st = vr_read_exr(ref_path, &wm, &hm, &mean, &err);
+    if (!st) st = vr_read_exr_layer(ref_path, "sd", &ws, &hs, &sd, &err);
     if (st == VR_ERR_USAGE) {
         status = cli_fail(st, ref_path, "no sd layer to grade against: a reference is made with "
                           "volren --runs 64 -o %s SCENE", qr);

@@ -2474,7 +2474,9 @@ static void runs_and_diff_z_misuse_should_give_one_line_and_exit_2(void **state)
     assert_misuse("from 2 to " STRING_OF(VR_MAX_RUNS), "--runs", "1", "-o", exr, scene);
     assert_misuse("from 2 to " STRING_OF(VR_MAX_RUNS), "--runs", "4097", "-o", exr, scene);
     assert_misuse("do not go together", "--runs", "4", "--aov", "-o", exr, scene);
+    assert_misuse("grades EXR files, not", "diff", "--z", png, small);
 #undef assert_misuse
+    snprintf(png, sizeof png, "%s/missing.exr", tmpdir);
     assert_int_equal(run_cli_stderr(err, sizeof err, "diff", "--z", png, small, NULL), 1);  /* unreadable: 1 */
     assert_true(one_printable_line(err));
     unlink(scene); unlink(exr); unlink(small);
