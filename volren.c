@@ -2578,6 +2578,25 @@ static int channel_offset(const char *name, const char *layer)
     return strcmp(name, "R") == 0 ? 0 : strcmp(name, "G") == 0 ? 1 : strcmp(name, "B") == 0 ? 2 : -1;
 }
 
+/* OpenEXR's ZIP encoder, up to 3.4.7 (its issue 2306), keeps the zlib
+   output of a chunk whose zlib output is exactly as long as the raw chunk,
+   and every reader takes a chunk of that length for raw data: one chunk of
+   the image reads back as garbage. A noisy render hits it often (44 of
+   1000 seeds of scenes/handin/plume.scene). The file format asks for the
+   raw chunk there, so zip_chunk stores it after the library's compressor
+   (*compress, through encoding_user_data) has run. */
+typedef struct { exr_result_t (*compress)(exr_encode_pipeline_t *enc); } exr_compressor;
+
+static exr_result_t zip_chunk(exr_encode_pipeline_t *enc)
+{
+    const exr_compressor *zip = enc->encoding_user_data;
+    exr_result_t rv = zip->compress(enc);
+    if (rv == EXR_ERR_SUCCESS && enc->compressed_bytes == enc->packed_bytes &&
+        enc->compressed_buffer != enc->packed_buffer && enc->compressed_alloc_size >= enc->packed_bytes)
+        memcpy(enc->compressed_buffer, enc->packed_buffer, enc->packed_bytes);
+    return rv;
+}
+
 /* Scanline EXR of n float32 channels named names[], ZIP compression;
    data holds n interleaved floats a pixel, rows top to bottom. */
 static exr_result_t write_exr(const char *path, int width, int height, int n,
@@ -2586,6 +2605,7 @@ static exr_result_t write_exr(const char *path, int width, int height, int n,
     exr_context_t ctx;
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     exr_encode_pipeline_t enc = EXR_ENCODE_PIPELINE_INITIALIZER;
+    exr_compressor zip;
     exr_result_t rv;
     int part, y, c, started = 0;
     int32_t lines;
@@ -2613,7 +2633,14 @@ static exr_result_t write_exr(const char *path, int width, int height, int n,
             ch->user_data_type = EXR_PIXEL_FLOAT;
             ch->encode_from_ptr = (const uint8_t *)(data + (size_t)chunk.start_y * (size_t)width * (size_t)n + k);
         }
-        if (!started && (rv = exr_encoding_choose_default_routines(ctx, part, &enc))) goto done;
+        if (!started) {
+            if ((rv = exr_encoding_choose_default_routines(ctx, part, &enc))) goto done;
+            zip.compress = enc.compress_fn;
+            if (zip.compress) {
+                enc.compress_fn = zip_chunk;
+                enc.encoding_user_data = &zip;
+            }
+        }
         started = 1;
         if ((rv = exr_encoding_run(ctx, part, &enc))) goto done;
     }

@@ -2483,6 +2483,41 @@ static void runs_and_diff_z_misuse_should_give_one_line_and_exit_2(void **state)
     assert_int_equal(files_in(tmpdir), 0);
 }
 
+/* Two renders of the plume hand-in (seeds 12 and 27) with a chunk whose
+   zlib output is exactly as long as the raw chunk, which OpenEXR's ZIP
+   encoder up to 3.4.7 stores as if it were raw (zip_chunk in volren.c):
+   each must read back bit for bit. */
+static void exr_chunks_that_zip_does_not_shrink_should_read_back_equal(void **state)
+{
+    static const uint64_t seeds[] = {12, 27};
+    char exr[128];
+    vr_scene *s;
+    vr_error err;
+    vr_options opt;
+    float *rgb, *back;
+    int w, h;
+    size_t i, k, n;
+    (void)state;
+    snprintf(exr, sizeof exr, "%s/zip.exr", tmpdir);
+    assert_int_equal(vr_scene_load("scenes/handin/plume.scene", &s, &err), VR_OK);
+    n = (size_t)s->width * (size_t)s->height * 3;
+    rgb = malloc(n * sizeof *rgb);
+    memset(&opt, 0, sizeof opt);
+    for (k = 0; k < COUNT(seeds); k++) {
+        opt.seed = seeds[k];
+        assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
+        assert_int_equal(vr_write_image(exr, s->width, s->height, rgb, &err), VR_OK);
+        assert_int_equal(vr_read_exr(exr, &w, &h, &back, &err), VR_OK);
+        for (i = 0; i < n && memcmp(&back[i], &rgb[i], sizeof *rgb) == 0; i++) continue;
+        if (i < n) fail_msg("seed %d: row %d of %d reads back %g, not %g", (int)seeds[k], (int)(i / 3 / (size_t)w), h,
+                            back[i], rgb[i]);
+        free(back);
+    }
+    free(rgb);
+    vr_scene_free(s);
+    unlink(exr);
+}
+
 static void runs_and_its_files_should_report_each_failed_allocation(void **state)
 {
     vr_scene *s = scene_of(PUFF_SCENE);
@@ -2579,6 +2614,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(diff_z_should_pass_another_seed_and_fail_a_scaled_image),
         cmocka_unit_test(runs_and_diff_z_misuse_should_give_one_line_and_exit_2),
         cmocka_unit_test(runs_and_its_files_should_report_each_failed_allocation),
+        cmocka_unit_test(exr_chunks_that_zip_does_not_shrink_should_read_back_equal),
     };
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     return cmocka_run_group_tests(tests, setup_tmpdir, teardown_tmpdir);
