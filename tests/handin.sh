@@ -5,8 +5,10 @@
 # volren diff --z.
 #
 #   tests/handin.sh check SEED        each hand-in rendered with SEED passes
-#   tests/handin.sh false-fail N      N correct renders of each (seeds 0..N-1):
-#                                     how many fail, the worst pixel fraction and image z
+#   tests/handin.sh false-fail N [NAME...]
+#                                     N correct renders of each hand-in (or
+#                                     those named; seeds 0..N-1): how many
+#                                     fail, the worst pixel fraction and image z
 #   tests/handin.sh power [SEED]      volren built with each of three wrong
 #                                     solutions: which hand-ins each fails
 #   tests/handin.sh stages [SEED]     volren built as the student tree of each
@@ -70,6 +72,7 @@ check)
     ;;
 false-fail)
     runs=${2:-1000}
+    [ $# -gt 2 ] && HANDINS="${*:3}"
     printf "%-11s %9s %13s %13s %10s %8s %8s\n" "hand-in" "fails/N" "worst pixels" "mean pixels" "worst |Z|" "mean Z" "sd of Z"
     for n in $HANDINS; do
         seq 0 $((runs - 1)) | xargs -P "$JOBS" -I{} bash -c "grade ./volren $n {}" > "$WORK/$n.false-fail"
@@ -145,7 +148,7 @@ stages)
     [ "$fails" -eq 0 ] || { echo "tests/handin.sh: $fails hand-in(s) fail in their stage's tree" >&2; exit 1; }
     ;;
 *)
-    echo "usage: tests/handin.sh check SEED | false-fail N | power [SEED] | stages [SEED]" >&2
+    echo "usage: tests/handin.sh check SEED | false-fail N [NAME...] | power [SEED] | stages [SEED]" >&2
     exit 2
     ;;
 esac
