@@ -213,6 +213,8 @@ HANDIN_SEED ?= 4242
 handin-check: volren scenes
 	@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z"
 	tests/handin.sh check $(HANDIN_SEED)
+	@echo "== and renders so in the student trees of its stage, at both levels"
+	tests/handin.sh stages
 
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md and the README's pictures to

@@ -126,23 +126,25 @@ power)
     ;;
 stages)
     seed=${2:-555}
-    # stage|the regions still stubs|its hand-ins and those before
-    stages=(
-        "1 transmittance|emission in_scattering phase heterogeneous|absorption"
-        "2 emission|in_scattering phase heterogeneous|absorption emission"
-        "4 in-scattering, 5 surfaces|heterogeneous|absorption emission scattering default fog-shafts inside-fog"
-    )
+    # the stage at which each hand-in renders correctly (docs/assignments.md)
+    stage_of() { case $1 in absorption) echo 1 ;; emission) echo 2 ;; scattering) echo 4 ;;
+                            default|fog-shafts|inside-fog) echo 5 ;; *) echo 6 ;; esac; }
+    assignments=$(awk '!/^#/ && NF && !seen[$1]++ { print $1 }' tests/assignments.txt)
     fails=0
-    for st in "${stages[@]}"; do
-        IFS='|' read -r stage stubs names <<< "$st"
-        dir="$WORK/stage-${stage%% *}"
-        variant "$dir"
-        tests/assignment.sh stub volren.c "$dir/volren.c" $stubs
-        build "$dir"
-        for n in $names; do
-            set -- $(grade "$dir/volren" "$n" "$seed")
-            [ "$3" = 0 ] && cell=pass || { cell=FAIL; fails=$((fails + 1)); }
-            echo "stage $stage (stubs: $stubs): $n $cell ($4% of pixels, image z $5 $6 $7)"
+    for level in guided full; do
+        for k in 1 2 4 5; do
+            dir="$WORK/$level-$k"
+            stubs=$(echo "$assignments" | tail -n +$((k + 1)) | xargs)
+            variant "$dir"
+            tests/assignment.sh level "$level" volren.c "$dir/one.c"
+            tests/assignment.sh stub "$dir/one.c" "$dir/volren.c" $stubs
+            build "$dir"
+            for n in $HANDINS; do
+                [ "$(stage_of "$n")" -le "$k" ] || continue
+                set -- $(grade "$dir/volren" "$n" "$seed")
+                [ "$3" = 0 ] && cell=pass || { cell=FAIL; fails=$((fails + 1)); }
+                echo "$level level, stage $k: $n $cell ($4% of pixels, image z $5 $6 $7)"
+            done
         done
     done
     [ "$fails" -eq 0 ] || { echo "tests/handin.sh: $fails hand-in(s) fail in their stage's tree" >&2; exit 1; }
