@@ -45,7 +45,9 @@ tests/assignment.sh level "$lvl" volren.c "$work/volren.c"
 # from the code lines of the regions NAMES (comments and braces skipped).
 generate() {
   awk -v names=" $2 " '
-    function emit(op, text) { if (text != $0 && !((NR, text) in done)) { done[NR, text] = 1; printf "%d\t%s\t%s\t%s\n", NR, region, op, text } }
+    function emit(op, text) {  # the mutated code, and the comment of the line again
+      if (text != $0 && !((NR, text) in done)) { done[NR, text] = 1; printf "%d\t%s\t%s\t%s\n", NR, region, op, text == "" ? "" : text comment }
+    }
     # every occurrence of the literal string a, in turn, replaced by b
     function each(op, a, b,    i, from) {
       from = 1
@@ -109,6 +111,8 @@ generate() {
     /^[ \t]*(\/\*|\*|$|[{}][ \t]*$)/ { next }  # comments, blank lines, lone braces
     /^[ \t]*#/ { next }
     {
+      comment = ""  # a comment at the end of the line is not mutated
+      if ((c = index($0, "/*")) > 0) { comment = substr($0, c); $0 = substr($0, 1, c - 1) }
       each("flip", " + ", " - "); each("flip", " - ", " + ")
       each("flip", " * ", " / "); each("flip", " / ", " * ")
       each("flip", " < ", " <= "); each("flip", " <= ", " < ")

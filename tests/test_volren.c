@@ -2893,35 +2893,44 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
 }
 
 /* The probability that a free flight leaves a puff (a heterogeneous
-   medium) is its transmittance: the flights' mean equals exp(-tau) of a
-   fine quadrature. With chromatic coefficients, spectral tracking's weight
-   beta of the flights that leave estimates each channel's transmittance. */
+   medium) is its transmittance: the flights' mean equals exp(-tau), tau
+   by Simpson's rule on density_at(). With chromatic coefficients, spectral
+   tracking's weight beta of the flights that leave estimates each
+   channel's transmittance. The cases: grey, chromatic, thin (a majorant
+   below 1), and a second, constant medium overlapping the puff (the
+   decision between two media). */
 static void delta_tracking_transmittance_should_be_unbiased(void **state)
 {
-    static const char *const coefficients[] = {"sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5",
-                                               "sigma_a 0.2 0.8 2.5 sigma_s 0.6 0.3 0.1"};
+    static const char *const scenes[] = {
+        "medium m sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5 density puff\n",
+        "medium m sigma_a 0.2 0.8 2.5 sigma_s 0.6 0.3 0.1 density puff\n",
+        "medium m sigma_a 0.3 0.3 0.3 sigma_s 0.2 0.2 0.2 density puff\n",
+        "medium m sigma_a 0.2 0.2 0.2 sigma_s 1.2 1.2 1.2 density puff\n"
+        "medium n sigma_a 0.1 0.1 0.1 sigma_s 0.7 0.7 0.7\nsphere center 0.4 0 0 radius 0.8 medium n\n"};
     size_t i;
     (void)state;
-    for (i = 0; i < COUNT(coefficients); i++) {
+    for (i = 0; i < COUNT(scenes); i++) {
         char text[512];
         vr_scene *s;
         ray r = ray_of(-3, 0.3, -0.2, 1, 0, 0);
         rng rnd = rng_for_pixel(13, i);
         estimate e;
-        vr_vec3 T;
-        int n;
-        snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\nmedium m %s density puff\n"
-                 "sphere center 0 0 0 radius 1 medium m\n", coefficients[i]);
+        vr_vec3 tau = v3s(0), T;
+        int n, o;
+        snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\n%ssphere center 0 0 0 radius 1 medium m\n", scenes[i]);
         s = scene_of(text);
-        {   /* the exact T by Simpson's rule on density_at() along the chord */
+        for (o = 0; o < s->n_objects; o++) {  /* Simpson's rule along each sphere's chord */
+            const vr_object *obj = &s->objects[o];
+            const vr_medium *med = &s->media[obj->medium];
+            vr_vec3 c = sub(obj->center, v3(0, 0.3, -0.2));
+            double h = sqrt(obj->radius * obj->radius - c.y * c.y - c.z * c.z), integral = 0;
             const int K = 20000;
-            double h = sqrt(1 - 0.3 * 0.3 - 0.2 * 0.2), integral = 0;
             int k;
             for (k = 0; k <= K; k++)
-                integral += simpson_weight(k, K) * density_at(NULL, &s->media[0], &s->objects[0],
-                                                              v3(-h + 2 * h * k / K, 0.3, -0.2));
-            T = exp_neg(scale(add(s->media[0].sigma_a, s->media[0].sigma_s), integral * 2 * h / K / 3));
+                integral += simpson_weight(k, K) * density_at(NULL, med, obj, v3(obj->center.x - h + 2 * h * k / K, 0.3, -0.2));
+            tau = add(tau, scale(add(med->sigma_a, med->sigma_s), integral * 2 * h / K / 3));
         }
+        T = exp_neg(tau);
         assert_true(max3(T) < 0.9);
         memset(&e, 0, sizeof e);
         for (n = 0; n < 20000; n++) {
@@ -2931,7 +2940,7 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
             int end = free_flight(ctx(s), r, INFINITY, &beta, &L_e, &rnd, &t, &g, &collisions);
             estimate_add(&e, end == FLIGHT_LEAVES ? beta : v3s(0));
         }
-        assert_estimate_unbiased(&e, T, coefficients[i]);
+        assert_estimate_unbiased(&e, T, scenes[i]);
         vr_scene_free(s);
     }
 }
