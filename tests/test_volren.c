@@ -2905,8 +2905,8 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
         "medium m sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5 density puff\n",
         "medium m sigma_a 0.2 0.8 2.5 sigma_s 0.6 0.3 0.1 density puff\n",
         "medium m sigma_a 0.3 0.3 0.3 sigma_s 0.2 0.2 0.2 density puff\n",
-        "medium m sigma_a 0.2 0.2 0.2 sigma_s 1.2 1.2 1.2 density puff\n"
-        "medium n sigma_a 0.1 0.1 0.1 sigma_s 0.7 0.7 0.7\nsphere center 0.4 0 0 radius 0.8 medium n\n"};
+        ("medium m sigma_a 0.2 0.2 0.2 sigma_s 1.2 1.2 1.2 density puff\n"
+         "medium n sigma_a 0.1 0.1 0.1 sigma_s 0.7 0.7 0.7\nsphere center 0.4 0 0 radius 0.8 medium n\n")};
     size_t i;
     (void)state;
     for (i = 0; i < COUNT(scenes); i++) {
