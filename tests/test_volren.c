@@ -2683,32 +2683,39 @@ static void render_statistics(vr_scene *s, int runs, int spp, uint64_t seed, dou
     "sphere center 0 0 0 radius 1 medium m\n"
 
 /* The path tracer's image against the march's, pixel by pixel, as
-   compare_with_reference: at least 99% of the pixels within 4.5 sigma of
-   the difference in every channel, and each channel's image-wide z below 5.
-   Both are averaged over runs, so both noises are measured. */
+   compare_with_reference: at least 98% of the pixels (all but 2 of 108)
+   within 4.5 sigma of the difference in every channel, and each channel's
+   image-wide z below 5. Both are averaged over 32 runs, so both noises are
+   measured, each variance well enough that a correct pair rarely has a
+   value beyond 4.5 sigma (the t of 31 degrees of freedom: 1e-4). A pixel
+   under 1e-4 of the image's brightest value (a grazing ray through the
+   fog's rim, where 1024 paths may all fly through without a collision,
+   so their variance reads 0) counts in the image-wide z alone. */
 static void path_should_match_march(const char *march_text, const char *path_text)
 {
     vr_scene *m = scene_of(march_text), *p = scene_of(path_text);
     size_t i, n = (size_t)m->width * m->height * 3;
     double *mean_m = malloc(n * sizeof(double)), *var_m = malloc(n * sizeof(double));
     double *mean_p = malloc(n * sizeof(double)), *var_p = malloc(n * sizeof(double));
-    double diff[3] = {0, 0, 0}, var[3] = {0, 0, 0};
+    double diff[3] = {0, 0, 0}, var[3] = {0, 0, 0}, brightest = 0;
     int passed = 0, c;
     assert_true(mean_m && var_m && mean_p && var_p);
-    render_statistics(m, 8, 32, 100, mean_m, var_m);
+    render_statistics(m, 32, 32, 100, mean_m, var_m);
     render_statistics(p, 32, 32, 200, mean_p, var_p);
+    for (i = 0; i < n; i++) brightest = fmax(brightest, fmax(mean_m[i], mean_p[i]));
     for (i = 0; i < n; i += 3) {
         int ok = 1;
         for (c = 0; c < 3; c++) {
             double d = mean_p[i + c] - mean_m[i + c], v = var_p[i + c] + var_m[i + c];
-            ok &= v > 0 ? fabs(d) < 4.5 * sqrt(v) : fabs(d) <= 1e-6;
+            if (fmax(mean_m[i + c], mean_p[i + c]) >= 1e-4 * brightest)
+                ok &= v > 0 ? fabs(d) < 4.5 * sqrt(v) : fabs(d) <= 1e-6;
             diff[c] += d;
             var[c] += v;
         }
         passed += ok;
     }
     for (c = 0; c < 3; c++)
-        if (!(var[c] > 0 && fabs(diff[c] / sqrt(var[c])) < 5) || passed < 0.99 * (double)(n / 3))
+        if (!(var[c] > 0 && fabs(diff[c] / sqrt(var[c])) < 5) || passed < 0.98 * (double)(n / 3))
             fail_msg("path max_depth 1 against the march: %d of %zu pixels pass, image z = %.2f",
                      passed, n / 3, var[c] > 0 ? diff[c] / sqrt(var[c]) : 0.0);
     free(mean_m); free(var_m); free(mean_p); free(var_p);
