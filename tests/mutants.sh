@@ -19,19 +19,25 @@
 # and not counted. Survivors are listed: each is either equivalent to the
 # solution (no input can tell them apart) or a gap in the tests.
 #
-# usage: tests/mutants.sh [--level guided|full] [--jobs N] [--sanitize] [ASSIGNMENT...]
+# At the full level an assignment's code is also the frame of the later
+# ones (assignment 1 writes the camera march that adds emission and
+# in-scattering), so there a mutant is judged by the tests of its
+# assignment and of every later one; --own judges it by its own alone.
+#
+# usage: tests/mutants.sh [--level guided|full] [--own] [--jobs N] [--sanitize] [ASSIGNMENT...]
 #        (--sanitize: the suite built with ASan and UBSan, as make test
 #        builds it too, so that a memory error is caught even where the
 #        value it reads happens to be right)
 #        (all assignments by default; prints a table and the survivors,
 #        and keeps them in mutants.txt)
 set -euo pipefail
-lvl=guided jobs=2 names="" san=""
+lvl=guided jobs=2 names="" san="" own=""
 while [ $# -gt 0 ]; do
   case $1 in
     --level) lvl=$2; shift 2 ;;
     --jobs) jobs=$2; shift 2 ;;
     --sanitize) san=1; shift ;;
+    --own) own=1; shift ;;
     *) names="$names $1"; shift ;;
   esac
 done
@@ -138,7 +144,7 @@ generate() {
 
 generate "$work/volren.c" "$names" > "$work/all.tsv"
 total=$(wc -l < "$work/all.tsv")
-echo "== $total mutants of the $lvl level's regions ($names), $jobs at a time"
+echo "== $total mutants of the $lvl level's regions ($names), $jobs at a time$([ "$lvl" = full ] && [ -z "$own" ] && echo ", each judged by the tests of its assignment and the later ones")"
 
 # one N: build mutant N (line N of all.tsv) and run its region's tests
 one() {
@@ -151,7 +157,7 @@ one() {
   if ! make -s -C "$dir" OPT="-O1 -ffp-contract=off" OPENMP=0 SANITIZE="$san" tests/test_volren >/dev/null 2>&1; then
     verdict=stillborn
   else
-    for t in $(awk -v a="$region" '$1 == a { print $3 }' "$list"); do
+    for t in $(awk -v a="$region" -v later="$later" '$1 == a { mine = 1 } $1 == a || (later && mine && !/^#/ && NF) { print $3 }' "$list"); do
       if ! timeout 60 "$dir/tests/test_volren" "$t" >/dev/null 2>&1; then verdict="caught by $t"; break; fi
     done
   fi
@@ -159,7 +165,8 @@ one() {
   printf '%s\t%s\t%s\t%s\t%s\n' "$region" "$line" "$op" "$verdict" "$text"
 }
 export -f one
-export work list san
+later=$([ "$lvl" = full ] && [ -z "$own" ] && echo 1 || true)
+export work list san later
 seq 1 "$total" | xargs -P "$jobs" -I{} bash -c 'one {}' > "$work/results.tsv"
 sort -t$'\t' -k1,1 -k2,2n "$work/results.tsv" > mutants.txt
 
