@@ -3036,7 +3036,7 @@ static int channel_offset(const char *name, const char *layer)
     return strcmp(name, "R") == 0 ? 0 : strcmp(name, "G") == 0 ? 1 : strcmp(name, "B") == 0 ? 2 : -1;
 }
 
-/* OpenEXR's ZIP encoder, up to 3.4.7 (its issue 2306), keeps the zlib
+/* OpenEXR's ZIP encoder (the 3.1 of Debian 12, and others) keeps the zlib
    output of a chunk whose zlib output is exactly as long as the raw chunk,
    and every reader takes a chunk of that length for raw data: one chunk of
    the image reads back as garbage. A noisy render hits it often (44 of
@@ -3284,23 +3284,32 @@ static vr_status write_exr_file(const char *path, int width, int height, int n, 
     return finish_temp(path, tmp, ok, err);
 }
 
+/* The channels of two images side by side, a pixel's na values of a then
+   its nb of b, in a new buffer (NULL when out of memory). */
+static float *interleaved(const float *a, int na, const float *b, int nb, size_t pixels)
+{
+    size_t i, n = (size_t)(na + nb);
+    float *data = alloc(pixels * n * sizeof *data);
+    int c;
+    if (data)
+        for (i = 0; i < pixels; i++) {
+            for (c = 0; c < na; c++) data[n * i + c] = a[(size_t)na * i + c];
+            for (c = 0; c < nb; c++) data[n * i + na + c] = b[(size_t)nb * i + c];
+        }
+    return data;
+}
+
 vr_status vr_write_aov(const char *path, int width, int height, const float *rgb, const float *aov,
                        vr_error *err)
 {
     enum { N = 3 + VR_AOV_CHANNELS };
-    size_t i, pixels = (size_t)width * (size_t)height;
     float *data;
     vr_status st;
-    int c;
     if (!ends_with(path, ".exr"))
         return file_error(VR_ERR_USAGE, err, path, "AOV layers need an EXR file: name it .exr");
-    data = alloc(pixels * N * sizeof *data);
+    data = interleaved(rgb, 3, aov, VR_AOV_CHANNELS, (size_t)width * (size_t)height);
     if (!data)
         return file_error(VR_ERR_NOMEM, err, path, "no memory for the %d layers of %dx%d pixels", N, width, height);
-    for (i = 0; i < pixels; i++) {
-        for (c = 0; c < 3; c++) data[N * i + c] = rgb[3 * i + c];
-        for (c = 0; c < VR_AOV_CHANNELS; c++) data[N * i + 3 + c] = aov[VR_AOV_CHANNELS * i + c];
-    }
     st = write_exr_file(path, width, height, N, aov_names, data, err);
     free(data);
     return st;
@@ -3310,20 +3319,13 @@ vr_status vr_write_mean_sd(const char *path, int width, int height, const float 
                            vr_error *err)
 {
     static const char *const names[6] = {"R", "G", "B", "sd.R", "sd.G", "sd.B"};
-    size_t i, pixels = (size_t)width * (size_t)height;
     float *data;
     vr_status st;
-    int c;
     if (!ends_with(path, ".exr"))
         return file_error(VR_ERR_USAGE, err, path, "a mean with its sd layer needs an EXR file: name it .exr");
-    data = alloc(pixels * 6 * sizeof *data);
+    data = interleaved(mean, 3, sd, 3, (size_t)width * (size_t)height);
     if (!data)
         return file_error(VR_ERR_NOMEM, err, path, "no memory for the mean and sd of %dx%d pixels", width, height);
-    for (i = 0; i < pixels; i++)
-        for (c = 0; c < 3; c++) {
-            data[6 * i + c] = mean[3 * i + c];
-            data[6 * i + 3 + c] = sd[3 * i + c];
-        }
     st = write_exr_file(path, width, height, 6, names, data, err);
     free(data);
     return st;
