@@ -1987,26 +1987,24 @@ static int run_cli(const char *first, ...)
     return status;
 }
 
-/* run_cli, with what it writes to stderr caught in out (size bytes). */
-static int run_cli_stderr(char *out, size_t size, const char *first, ...)
+/* run_cli, with what it writes to stream (stdout or stderr) caught in out
+   (size bytes). */
+static int run_cli_caught(FILE *stream, char *out, size_t size, const char *first, va_list ap)
 {
     char path[128];
     FILE *f;
-    va_list ap;
-    int saved, fd, status;
+    int saved, fd, status, target = fileno(stream);
     size_t n;
-    snprintf(path, sizeof path, "%s/stderr.txt", tmpdir);
-    fflush(stderr);
-    saved = dup(2);
+    snprintf(path, sizeof path, "%s/caught-%d.txt", tmpdir, target);
+    fflush(stream);
+    saved = dup(target);
     fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
     assert_true(saved >= 0 && fd >= 0);
-    dup2(fd, 2);
+    dup2(fd, target);
     close(fd);
-    va_start(ap, first);
     status = run_cli_list(first, ap);
-    va_end(ap);
-    fflush(stderr);
-    dup2(saved, 2);
+    fflush(stream);
+    dup2(saved, target);
     close(saved);
     f = fopen(path, "rb");
     assert_non_null(f);
@@ -2014,6 +2012,27 @@ static int run_cli_stderr(char *out, size_t size, const char *first, ...)
     out[n] = '\0';
     fclose(f);
     unlink(path);
+    return status;
+}
+
+static int run_cli_stderr(char *out, size_t size, const char *first, ...)
+{
+    va_list ap;
+    int status;
+    va_start(ap, first);
+    status = run_cli_caught(stderr, out, size, first, ap);
+    va_end(ap);
+    return status;
+}
+
+/* run_cli, with what it writes to stdout caught in out (size bytes). */
+static int run_cli_stdout(char *out, size_t size, const char *first, ...)
+{
+    va_list ap;
+    int status;
+    va_start(ap, first);
+    status = run_cli_caught(stdout, out, size, first, ap);
+    va_end(ap);
     return status;
 }
 
@@ -3059,36 +3078,6 @@ static void bad_integrator_statements_should_name_their_line(void **state)
    against that mean; volren diff --z grades a render by its z per pixel.
    ---------------------------------------------------------------------- */
 
-/* run_cli, with what it writes to stdout caught in out (size bytes). */
-static int run_cli_stdout(char *out, size_t size, const char *first, ...)
-{
-    char path[128];
-    FILE *f;
-    va_list ap;
-    int saved, fd, status;
-    size_t n;
-    snprintf(path, sizeof path, "%s/stdout.txt", tmpdir);
-    fflush(stdout);
-    saved = dup(1);
-    fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    assert_true(saved >= 0 && fd >= 0);
-    dup2(fd, 1);
-    close(fd);
-    va_start(ap, first);
-    status = run_cli_list(first, ap);
-    va_end(ap);
-    fflush(stdout);
-    dup2(saved, 1);
-    close(saved);
-    f = fopen(path, "rb");
-    assert_non_null(f);
-    n = fread(out, 1, size - 1, f);
-    out[n] = '\0';
-    fclose(f);
-    unlink(path);
-    return status;
-}
-
 static void runs_should_write_the_mean_and_sd_of_the_renders(void **state)
 {
     enum { RUNS_N = 5 };
@@ -3211,7 +3200,7 @@ static void runs_and_diff_z_misuse_should_give_one_line_and_exit_2(void **state)
 
 /* Two renders of the plume hand-in (seeds 12 and 27) with a chunk whose
    zlib output is exactly as long as the raw chunk, which OpenEXR's ZIP
-   encoder up to 3.4.7 stores as if it were raw (zip_chunk in volren.c):
+   encoder stores as if it were raw (zip_chunk in volren.c):
    each must read back bit for bit. */
 static void exr_chunks_that_zip_does_not_shrink_should_read_back_equal(void **state)
 {
