@@ -1735,43 +1735,62 @@ typedef struct {
     double z_image[3];     /* image-wide z of each channel */
 } regression;
 
-static regression compare_with_reference(vr_scene *s, const float *ref, uint64_t seed)
+/* Per-pixel mean and variance of the mean of runs renders of spp samples
+   each (seeds seed, seed + 1, ...): n = width * height * 3 values each. */
+static void render_statistics(vr_scene *s, int runs, int spp, uint64_t seed, double *mean, double *var)
 {
     size_t i, n = (size_t)s->width * s->height * 3;
-    double *sum = calloc(n, sizeof *sum), *sum2 = calloc(n, sizeof *sum2);
-    double diff[3] = {0, 0, 0}, var[3] = {0, 0, 0};
-    regression result;
-    int k, passed = 0;
+    double *sum2 = calloc(n, sizeof *sum2);
+    float *rgb = malloc(n * sizeof *rgb);
     vr_options opt;
     vr_error err;
-    float *rgb = malloc(n * sizeof *rgb);
+    int k;
+    assert_non_null(sum2);
+    assert_non_null(rgb);
     memset(&opt, 0, sizeof opt);
-    opt.spp = RUN_SPP;
-    for (k = 0; k < RUNS; k++) {
+    opt.spp = spp;
+    for (i = 0; i < n; i++) mean[i] = 0;
+    for (k = 0; k < runs; k++) {
         opt.seed = seed + (uint64_t)k;
         assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
         for (i = 0; i < n; i++) {
-            sum[i] += rgb[i];
+            mean[i] += rgb[i];
             sum2[i] += (double)rgb[i] * rgb[i];
         }
     }
+    for (i = 0; i < n; i++) {
+        mean[i] /= runs;
+        var[i] = fmax(0, (sum2[i] - runs * mean[i] * mean[i]) / (runs - 1)) / runs;
+    }
+    free(sum2);
+    free(rgb);
+}
+
+static regression compare_with_reference(vr_scene *s, const float *ref, uint64_t seed)
+{
+    size_t i, n = (size_t)s->width * s->height * 3;
+    double *mean = calloc(n, sizeof *mean), *var = calloc(n, sizeof *var);
+    double diff[3] = {0, 0, 0}, var_sum[3] = {0, 0, 0};
+    regression result;
+    int k, passed = 0;
+    assert_true(mean && var);
+    render_statistics(s, RUNS, RUN_SPP, seed, mean, var);
     for (i = 0; i < n; i += 3) {
         int c, pixel_ok = 1;
         for (c = 0; c < 3; c++) {
-            double mean = sum[i + c] / RUNS;
-            double var_run = fmax(0, (sum2[i + c] - RUNS * mean * mean) / (RUNS - 1));
-            double var_diff = var_run / RUNS + var_run * RUN_SPP / REF_SPP;
-            double d = mean - ref[i + c];
+            /* var is that of the mean of the runs: var_run / RUNS */
+            double var_diff = var[i + c] * (1 + (double)RUNS * RUN_SPP / REF_SPP);
+            double d = mean[i + c] - ref[i + c];
             if (var_diff > 0) pixel_ok &= fabs(d) < 4.5 * sqrt(var_diff);
             else pixel_ok &= fabs(d) <= 1e-5 * (fabs(ref[i + c]) + 1e-6);  /* noiseless pixel */
             diff[c] += d;
-            var[c] += var_diff;
+            var_sum[c] += var_diff;
         }
         passed += pixel_ok;
     }
     result.pass_fraction = (double)passed / (double)(n / 3);
-    for (k = 0; k < 3; k++) result.z_image[k] = var[k] > 0 ? diff[k] / sqrt(var[k]) : 0;
-    free(sum); free(sum2); free(rgb);
+    for (k = 0; k < 3; k++) result.z_image[k] = var_sum[k] > 0 ? diff[k] / sqrt(var_sum[k]) : 0;
+    free(mean); free(var);
     return result;
 }
 
@@ -2655,37 +2674,6 @@ static estimate path_estimate(const vr_scene *s, ray r, long n, uint64_t seed)
         estimate_add(&e, path_terms(ctx(s), r, &rnd, &t));
     }
     return e;
-}
-
-/* Per-pixel mean and variance of the mean of runs renders of spp samples
-   each (seeds seed, seed + 1, ...): n = width * height * 3 values each. */
-static void render_statistics(vr_scene *s, int runs, int spp, uint64_t seed, double *mean, double *var)
-{
-    size_t i, n = (size_t)s->width * s->height * 3;
-    double *sum2 = calloc(n, sizeof *sum2);
-    float *rgb = malloc(n * sizeof *rgb);
-    vr_options opt;
-    vr_error err;
-    int k;
-    assert_non_null(sum2);
-    assert_non_null(rgb);
-    memset(&opt, 0, sizeof opt);
-    opt.spp = spp;
-    for (i = 0; i < n; i++) mean[i] = 0;
-    for (k = 0; k < runs; k++) {
-        opt.seed = seed + (uint64_t)k;
-        assert_int_equal(vr_render(s, &opt, rgb, &err), VR_OK);
-        for (i = 0; i < n; i++) {
-            mean[i] += rgb[i];
-            sum2[i] += (double)rgb[i] * rgb[i];
-        }
-    }
-    for (i = 0; i < n; i++) {
-        mean[i] /= runs;
-        var[i] = fmax(0, (sum2[i] - runs * mean[i] * mean[i]) / (runs - 1)) / runs;
-    }
-    free(sum2);
-    free(rgb);
 }
 
 /* A lit ball of fog over a floor, a stone ball between it and the light
