@@ -308,52 +308,22 @@ static double lerp(double a, double b, double t) { return a + t * (b - a); }
 struct noise_memos;
 typedef struct {
     const vr_scene        *scene;
-    const struct vr_cache *cache;  /* the render's light cache (>>cache), or NULL */
-    struct noise_memos    *memo;   /* the fast noise's memo (>>lanes), or NULL */
-    vr_stats               stats;  /* what this thread did, summed by vr_render */
+    rng                   *rnd;     /* the pixel's random numbers (>>rng) */
+    double                 weight;  /* what light found from here on counts for in the pixel, in
+                                       (0, 1], for the roulette (>>roulette); 0: no roulette */
+    double                 tau_free, tau_free_weight;  /* the roulette's, for that weight */
+    const struct vr_cache *cache;   /* the render's light cache (>>cache), or NULL */
+    struct noise_memos    *memo;    /* the fast noise's memo (>>lanes), or NULL */
+    vr_stats               stats;   /* what this thread did, summed by vr_render */
 } render_context;
 
-/* A render takes its fBm from fbm_lanes() (>>lanes, beyond the lecture):
-   the same values as fbm(), bit for bit (lanes_should_equal_the_plain_noise),
-   four octaves at a time. Without a memo (a context of NULL, as the tests
-   pass), or built with -DVR_PLAIN_NOISE, it is fbm() itself. */
-#ifdef VR_PLAIN_NOISE
-#define FBM(ctx, p, octaves, seed) ((void)(ctx), fbm(p, octaves, seed))
-#else
-static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32_t seed);
-#define FBM(ctx, p, octaves, seed) \
-    ((ctx) && (ctx)->memo ? fbm_lanes((ctx)->memo, p, octaves, seed) : fbm(p, octaves, seed))
-#endif
+/* fBm as a render takes it: from the fast noise (>>lanes, beyond the
+   lecture), the same values as fbm() bit for bit, four octaves at a time. */
+static double fbm_of(render_context *ctx, vr_vec3 p, int octaves, uint32_t seed);
 
-/* A rising plume in the object's box, in coordinates u = p / h (h = half
-   extents, so u is in [-1, 1]^3, y up) and height t = (u_y + 1) / 2:
-     a column of radius R(t) = PLUME_RADIUS + PLUME_WIDENING t around an
-     axis that fBm swirls sideways by up to PLUME_SWIRL t, with the puff
-     profile (1 - r^2)^2 across it, rising from the floor of the box (over
-     t < PLUME_RISE it fades in) and thinning to 0 at its top (sqrt(1 - t)),
-     times the detail max(0, 1 + amplitude fBm(scale p)). */
-#define PLUME_RADIUS      0.15  /* the column's radius at the floor, in half extents */
-#define PLUME_WIDENING    0.6   /* what it widens by up to the top */
-#define PLUME_SWIRL       0.5   /* how far the axis swirls sideways at the top, in half extents */
-#define PLUME_SWIRL_SCALE 0.5   /* the swirls' fBm at half the detail's frequency: broader */
-#define PLUME_SWIRL_SEEDS 101   /* the swirls' seeds, seed + 101 and + 202: apart from the detail's */
-#define PLUME_RISE        0.08  /* the height over which it fades in above the floor */
-static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p)
-{
-    vr_vec3 half = scale(sub(o->max, o->min), 0.5);
-    vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, density->scale);
-    double t = 0.5 * (u.y + 1), radius = PLUME_RADIUS + PLUME_WIDENING * t, r2, across, detail;
-    double swirl_x = PLUME_SWIRL * t * FBM(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
-                                           density->seed + PLUME_SWIRL_SEEDS);
-    double swirl_z = PLUME_SWIRL * t * FBM(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
-                                           density->seed + 2 * PLUME_SWIRL_SEEDS);
-    if (t <= 0 || t >= 1) return 0;
-    r2 = ((u.x - swirl_x) * (u.x - swirl_x) + (u.z - swirl_z) * (u.z - swirl_z)) / (radius * radius);
-    if (r2 >= 1) return 0;
-    across = (1 - r2) * (1 - r2);
-    detail = 1 + density->amplitude * FBM(ctx, q, density->octaves, density->seed);
-    return detail <= 0 ? 0 : across * fmin(1, t / PLUME_RISE) * sqrt(1 - t) * detail;
-}
+/* A rising plume in the object's box, a column of fBm (>>plume, beyond
+   the lecture). */
+static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p);
 
 /* A voxel grid spans the object's bounding box; its values sit at the voxel
    centres and are interpolated trilinearly between them, clamped to the
@@ -405,7 +375,7 @@ static double density_at(render_context *ctx, const vr_medium *m, const vr_objec
     case VR_DENSITY_PUFF:
         return puff_profile(o, p);
     case VR_DENSITY_NOISE:
-        value = FBM(ctx, scale(p, density->scale), density->octaves, density->seed);
+        value = fbm_of(ctx, scale(p, density->scale), density->octaves, density->seed);
         if (density->fade) {
             double f = puff_profile(o, p);
             value = (1 + density->amplitude * (value - FADE_DEPTH * (1 - f))) * f;
@@ -610,36 +580,26 @@ static inline vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
     return sigma_t;
 }
 
-/* Part II (beyond the lecture) hooks into this part at a few named calls,
-   each optional and each tested against the plain computation it stands
-   in for: Russian roulette in the marches (>>roulette), ratio tracking
-   for shadow rays (>>ratio), the light cache for T_shadow (>>cache), and
-   the fast noise (>>lanes, FBM above). */
-/* Russian roulette for a march (NULL: none). The light a march finds
-   reaches the camera times T_camera T: T its own transmittance so far,
-   T_camera the transmittance in front of it, 1 for a camera ray and the
-   camera ray's T at the step for a shadow ray, so a shadow ray from deep
-   in a medium plays early: its light counts little (path throughput roulette). */
-typedef struct {
-    rng   *rnd;
-    double T_camera;  /* in (0, 1] */
-    double tau_free;  /* log(T_camera / RR_THRESHOLD): below this optical depth, no roulette */
-} roulette;
-
-static roulette roulette_of(rng *rnd, double T_camera);
-static int survives_roulette(vr_vec3 *T, const roulette *rr);
-static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr);
-static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t_max, const roulette *rr);
-static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
-                                           vr_vec3 w_light, double dist, rng *rnd);
+/* Part II (beyond the lecture) hooks into this part at four named calls,
+   each optional, each tested against the plain computation it stands in
+   for, and each keeping its state in the render context:
+     step_survives()   the camera march's step: Russian roulette (>>roulette)
+     tau_survives()    the shadow march's step: the same on tau (>>roulette)
+     shadow_tracked()  shadow_transmittance(): ratio tracking (>>ratio)
+     cached_light()    next_light(): the light cache (>>cache)
+   and fbm_of() above hands density_at() the fast noise (>>lanes). */
+static int step_survives(render_context *ctx, vr_vec3 *T);
+static int tau_survives(render_context *ctx, vr_vec3 *tau);
+static int shadow_tracked(render_context *ctx, ray r, double dist, vr_vec3 *T);
+static int cached_light(render_context *ctx, const vr_object *o, int light, vr_vec3 x, vr_vec3 w_light,
+                        double dist, vr_vec3 *T);
 
 /* Optical depth tau = integral_{t_min}^{t_max} sigma_t(s) ds along r, ray
    marched with step dt and offset xi; T = exp(-tau) (Beer-Lambert).
-   docs/theory.md, "Attenuation". Surfaces are not considered here. With
-   roulette (NULL for the plain march), a march whose light becomes
-   negligible may stop early with tau = infinity (tau_survives_roulette). */
-static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max,
-                             double dt, double xi, const roulette *rr)
+   docs/theory.md, "Attenuation". Surfaces are not considered here. In a
+   render, a march whose light becomes negligible may stop early with
+   tau = infinity (tau_survives, the roulette). */
+static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_max, double dt, double xi)
 {
     /* FULL BEGIN transmittance */
     march m;
@@ -649,7 +609,7 @@ static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_
         /* SOLUTION BEGIN transmittance */
         tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
         /* SOLUTION END */
-        if (rr && !tau_survives_roulette(&tau, rr)) {
+        if (!tau_survives(ctx, &tau)) {
             tau = v3s(INFINITY);
             break;
         }
@@ -659,51 +619,72 @@ static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_
     /* FULL END */
 }
 
-/* 1 when an opaque surface lies between x and a light at distance dist
-   along unit direction w_light. */
-static int light_blocked(const vr_scene *s, vr_vec3 x, vr_vec3 w_light, double dist)
-{
-    ray r;
-    r.origin = x;
-    r.dir = w_light;
-    return nearest_surface(s, r, hit_epsilon(x), dist, NULL);
-}
-
 /* T_shadow from x to a light at distance dist along unit direction w_light:
-   0 behind an opaque surface, else exp(-tau) marched with shadow_step
-   (march transmittance quadrature, the default) or ratio tracking.
-   T_camera (max over channels, in (0, 1]) is the camera ray's transmittance
-   up to x, the weight of the shadow ray's light, for the roulette. */
-static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist,
-                                    double T_camera, rng *rnd)
+   0 behind an opaque surface, else exp(-tau) marched with shadow_step, or
+   estimated by ratio tracking where the scene asks for it. */
+static vr_vec3 shadow_transmittance(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist)
 {
     /* FULL BEGIN in_scattering */
     const vr_scene *s = ctx->scene;
-    roulette rr;
+    vr_vec3 T;
     ray r;
     double xi;
     r.origin = x;
     r.dir = w_light;
     ctx->stats.shadow_rays++;
-    if (light_blocked(s, x, w_light, dist)) return v3s(0);
-    rr = roulette_of(rnd, T_camera);  /* after the surface test: its log is not needed for a blocked ray */
-    if (s->march.ratio) return ratio_tracking(ctx, r, 0, dist, &rr);
+    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) return v3s(0);  /* an opaque surface */
+    if (shadow_tracked(ctx, r, dist, &T)) return T;
     /* SOLUTION BEGIN in_scattering */
-    xi = s->march.jitter ? rng_uniform(rnd) : 0.5;
-    return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi, &rr), -1));
+    xi = s->march.jitter ? rng_uniform(ctx->rnd) : 0.5;
+    return vexp(scale(optical_depth(ctx, r, 0, dist, s->march.shadow_step, xi), -1));
     /* SOLUTION END */
     /* FULL END */
 }
 
-/* T_shadow from x, in the march's current span, to light number light at
-   distance dist along w_light: the shadow ray marched (shadow_transmittance), or
-   with the light cache (beyond the lecture, >>cache) read from the grid of
-   the span's first medium object, which covers x. */
-static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3 w_light, double dist,
-                                   double T_camera, rng *rnd)
+/* The one loop over the point lights, as a point x sees them: made as
+   {.ctx, .x} (with .normal on a surface, .object in a march), it yields
+   from next_light() each light's direction w_light and the light it
+   brings to x,
+     L = I T_shadow / r^2              at a point in a medium,
+     L = I cos_theta T_shadow / r^2    on a surface of unit normal n,
+   with r at least LIGHT_MIN_DISTANCE. It skips a light exactly at x (no
+   direction), behind the surface, or whose light does not arrive. In a
+   march, object is the span's first medium object (which covers x), whose
+   light cache may stand in for the shadow ray. */
+typedef struct {
+    render_context  *ctx;
+    vr_vec3          x;
+    const vr_vec3   *normal;   /* the surface's at x, or NULL in a medium */
+    const vr_object *object;   /* the medium object x is in, or NULL */
+    int              next;     /* the next light's index */
+    vr_vec3          w_light;  /* the light's unit direction from x */
+    vr_vec3          L;        /* the light it brings to x */
+} light_loop;
+
+static int next_light(light_loop *l)
 {
-    if (m->ctx->cache) return cached_shadow_transmittance(m->ctx, m->object[0], light, x, w_light, dist, rnd);
-    return shadow_transmittance(m->ctx, x, w_light, dist, T_camera, rnd);
+    const vr_scene *s = l->ctx->scene;
+    while (l->next < s->n_lights) {
+        int i = l->next++;
+        vr_vec3 to_light = sub(s->lights[i].position, l->x), T;
+        double dist = length(to_light), cos_theta = 1, r;
+        if (dist == 0) continue;
+        l->w_light = scale(to_light, 1.0 / dist);
+        if (l->normal) {
+            /* SOLUTION BEGIN integrator */
+            cos_theta = dot(*l->normal, l->w_light);
+            if (cos_theta <= 0) continue;  /* the light is behind the surface */
+            /* SOLUTION END */
+        }
+        if (!(l->object && cached_light(l->ctx, l->object, i, l->x, l->w_light, dist, &T)))
+            T = shadow_transmittance(l->ctx, l->x, l->w_light, dist);
+        /* SOLUTION BEGIN in_scattering */
+        r = max2(dist, LIGHT_MIN_DISTANCE);
+        l->L = mul(scale(s->lights[i].intensity, cos_theta / (r * r)), T);
+        /* SOLUTION END */
+        if (l->L.x != 0 || l->L.y != 0 || l->L.z != 0) return 1;
+    }
+    return 0;
 }
 
 /* ======================================================================
@@ -716,36 +697,25 @@ static vr_vec3 light_transmittance(const march *m, int light, vr_vec3 x, vr_vec3
 
 /* Light from point lights scattered at x towards the camera, per unit
    length (the lecture's sigma_s L_s):
-     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2
-   T_camera is the camera ray's transmittance up to x (for the roulette). */
-static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera,
-                             double T_camera, rng *rnd)
+     S(x) = sum_media d_k sigma_s,k sum_lights f_p,k(w_camera, w_light) I T_shadow / r^2 */
+static vr_vec3 in_scattering(const march *m, const double *d, vr_vec3 x, vr_vec3 w_camera)
 {
-    const vr_scene *s = m->ctx->scene;
     vr_vec3 sum = v3s(0);
-    int i, k, scatters = 0;
+    light_loop l = {.ctx = m->ctx, .x = x, .object = m->object[0]};
+    int k, scatters = 0;
     for (k = 0; k < m->n; k++) scatters |= d[k] > 0 && max3(m->medium[k]->sigma_s) > 0;
     if (!scatters) return sum;  /* nothing scatters here: no shadow rays needed */
-    /* SOLUTION BEGIN in_scattering */
-    for (i = 0; i < s->n_lights; i++) {
-        const vr_light *light = &s->lights[i];
-        vr_vec3 to_light = sub(light->position, x);
-        double dist = length(to_light), r;
-        vr_vec3 w_light, L_i, sigma_s_fp = v3s(0);
-        if (dist == 0) continue;  /* no direction to a light exactly here */
-        w_light = scale(to_light, 1.0 / dist);
-        r = max2(dist, LIGHT_MIN_DISTANCE);
-        L_i = scale(light->intensity, 1.0 / (r * r));
-        L_i = mul(L_i, light_transmittance(m, i, x, w_light, dist, T_camera, rnd));
-        if (max3(L_i) <= 0) continue;  /* shadowed: the phase sum is not needed */
+    while (next_light(&l)) {
+        vr_vec3 sigma_s_fp = v3s(0);
+        /* SOLUTION BEGIN in_scattering */
         for (k = 0; k < m->n; k++) {
             const vr_medium *med = m->medium[k];
-            double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, w_light));
+            double f_p = med->g == 0 ? phase_isotropic() : phase_hg(med->g, dot(w_camera, l.w_light));
             sigma_s_fp = add(sigma_s_fp, scale(med->sigma_s, d[k] * f_p));
         }
-        sum = add(sum, mul(sigma_s_fp, L_i));
+        /* SOLUTION END */
+        sum = add(sum, mul(sigma_s_fp, l.L));
     }
-    /* SOLUTION END */
     return sum;
 }
 
@@ -799,21 +769,19 @@ static vr_vec3 step_weights(vr_vec3 sigma_t, double dz)
      T_{j+1} = T_j exp(-sigma_t(z_j) dz_j)      (incremental transmittance)
    Returns L; *out receives its emission and scattering parts, the
    transmittance T_camera of the whole segment, the optical depth and steps. */
-static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max,
-                                rng *rnd, ray_terms *out)
+static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double t_max, ray_terms *out)
 {
     /* FULL BEGIN transmittance */
     const vr_scene *s = ctx->scene;
     march m;
     double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
-    double xi = s->march.jitter ? rng_uniform(rnd) : 0.5;  /* one offset per ray */
-    roulette rr = roulette_of(rnd, 1);
+    double xi = s->march.jitter ? rng_uniform(ctx->rnd) : 0.5;  /* one offset per ray */
     march_begin(&m, ctx, r, t_min, t_max, s->march.step, xi, 0);
     while (march_next(&m)) {
         vr_vec3 x = ray_at(r, m.z);
         vr_vec3 sigma_t = extinction_at(&m, x, d);
-        vr_vec3 S = in_scattering(&m, d, x, w_camera, max3(T), rnd);
+        vr_vec3 S = in_scattering(&m, d, x, w_camera);
         vr_vec3 weight = step_weights(sigma_t, m.dz);
         /* SOLUTION BEGIN emission */
         L_e = add(L_e, mul(T, mul(emission_at(&m, d), weight)));
@@ -825,7 +793,7 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
         T = mul(T, vexp(scale(sigma_t, -m.dz)));
         /* SOLUTION END */
         tau = add(tau, scale(sigma_t, m.dz));  /* for the optical depth AOV */
-        if (!survives_roulette(&T, &rr)) {
+        if (!step_survives(ctx, &T)) {
             T = v3s(0);  /* nothing behind can be seen */
             break;
         }
@@ -841,27 +809,15 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
 }
 
 /* Lambertian surface lit by the point lights:
-     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow
-   T_camera: the camera ray's transmittance to the surface (for the roulette). */
-static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera, rng *rnd)
+     L = albedo / pi * sum_lights I max(0, cos_theta) / r^2 * T_shadow */
+static vr_vec3 shade_surface(render_context *ctx, const hit *h)
 {
     const vr_scene *s = ctx->scene;
     const vr_material *mat = &s->materials[s->objects[h->object].material];
     vr_vec3 sum = v3s(0);
-    int i;
+    light_loop l = {.ctx = ctx, .x = h->point, .normal = &h->normal};
     /* SOLUTION BEGIN integrator */
-    for (i = 0; i < s->n_lights; i++) {
-        vr_vec3 to_light = sub(s->lights[i].position, h->point);
-        double dist = length(to_light), cos_theta, r;
-        vr_vec3 w_light;
-        if (dist == 0) continue;
-        w_light = scale(to_light, 1.0 / dist);
-        cos_theta = dot(h->normal, w_light);
-        if (cos_theta <= 0) continue;  /* the light is behind the surface */
-        r = max2(dist, LIGHT_MIN_DISTANCE);
-        sum = add(sum, mul(scale(s->lights[i].intensity, cos_theta / (r * r)),
-                           shadow_transmittance(ctx, h->point, w_light, dist, T_camera, rnd)));
-    }
+    while (next_light(&l)) sum = add(sum, l.L);
     /* SOLUTION END */
     return scale(mul(mat->albedo, sum), 1.0 / PI);
 }
@@ -869,18 +825,18 @@ static vr_vec3 shade_surface(render_context *ctx, const hit *h, double T_camera,
 /* Radiance arriving at the ray's origin from direction -r.dir, and its
    terms into *t:
      L = L_media + T_camera * (L_surface or background) */
-static vr_vec3 radiance_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
+static vr_vec3 radiance_terms(render_context *ctx, ray r, ray_terms *t)
 {
     /* FULL BEGIN transmittance */
     const vr_scene *s = ctx->scene;
     hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
     int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h);
-    vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, rnd, t);
+    vr_vec3 L = march_camera_ray(ctx, r, 0, on_surface ? h.t : INFINITY, t);
     t->surface = t->background = v3s(0);
     if (max3(t->T_camera) <= 0) return L;  /* opaque media: no shadow rays for what is hidden */
     if (on_surface) {
         /* SOLUTION BEGIN integrator */
-        t->surface = mul(t->T_camera, shade_surface(ctx, &h, max3(t->T_camera), rnd));
+        t->surface = mul(t->T_camera, shade_surface(ctx, &h));
         /* SOLUTION END */
     } else {
         /* SOLUTION BEGIN transmittance */
@@ -936,6 +892,41 @@ static ray camera_ray(const camera_frame *c, double px, double py)
    ###################################################################### */
 
 /* ======================================================================
+   >>plume  The plume density (density plume; docs/theory.md,
+   "Densities"): a column of fBm, built of the lecture's pieces.
+   ====================================================================== */
+
+/* A rising plume in the object's box, in coordinates u = p / h (h = half
+   extents, so u is in [-1, 1]^3, y up) and height t = (u_y + 1) / 2:
+     a column of radius R(t) = PLUME_RADIUS + PLUME_WIDENING t around an
+     axis that fBm swirls sideways by up to PLUME_SWIRL t, with the puff
+     profile (1 - r^2)^2 across it, rising from the floor of the box (over
+     t < PLUME_RISE it fades in) and thinning to 0 at its top (sqrt(1 - t)),
+     times the detail max(0, 1 + amplitude fBm(scale p)). */
+#define PLUME_RADIUS      0.15  /* the column's radius at the floor, in half extents */
+#define PLUME_WIDENING    0.6   /* what it widens by up to the top */
+#define PLUME_SWIRL       0.5   /* how far the axis swirls sideways at the top, in half extents */
+#define PLUME_SWIRL_SCALE 0.5   /* the swirls' fBm at half the detail's frequency: broader */
+#define PLUME_SWIRL_SEEDS 101   /* the swirls' seeds, seed + 101 and + 202: apart from the detail's */
+#define PLUME_RISE        0.08  /* the height over which it fades in above the floor */
+static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p)
+{
+    vr_vec3 half = scale(sub(o->max, o->min), 0.5);
+    vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, density->scale);
+    double t = 0.5 * (u.y + 1), radius = PLUME_RADIUS + PLUME_WIDENING * t, r2, across, detail;
+    double swirl_x = PLUME_SWIRL * t * fbm_of(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
+                                              density->seed + PLUME_SWIRL_SEEDS);
+    double swirl_z = PLUME_SWIRL * t * fbm_of(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
+                                              density->seed + 2 * PLUME_SWIRL_SEEDS);
+    if (t <= 0 || t >= 1) return 0;
+    r2 = ((u.x - swirl_x) * (u.x - swirl_x) + (u.z - swirl_z) * (u.z - swirl_z)) / (radius * radius);
+    if (r2 >= 1) return 0;
+    across = (1 - r2) * (1 - r2);
+    detail = 1 + density->amplitude * fbm_of(ctx, q, density->octaves, density->seed);
+    return detail <= 0 ? 0 : across * fmin(1, t / PLUME_RISE) * sqrt(1 - t) * detail;
+}
+
+/* ======================================================================
    >>roulette  Russian roulette (docs/theory.md, "Russian roulette"):
    a march whose light becomes negligible stops at random, and one that
    goes on counts for more, so the expected value is unchanged.
@@ -946,12 +937,21 @@ static ray camera_ray(const camera_frame *c, double px, double py)
    be unattenuated, not worth every step (docs/theory.md, "Russian roulette"). */
 #define RR_THRESHOLD 0.01
 
+/* A roulette's state: the light a march finds reaches the camera times
+   T_camera T, with T the march's own transmittance so far and T_camera,
+   in (0, 1], what its light counts for in the pixel (the render context's
+   weight): 1 for a camera ray, the camera ray's T at the step for a shadow
+   ray, so a shadow ray from deep in a medium plays early; 0: no roulette. */
+typedef struct {
+    rng   *rnd;
+    double T_camera;
+} roulette;
+
 static roulette roulette_of(rng *rnd, double T_camera)
 {
     roulette rr;
     rr.rnd = rnd;
     rr.T_camera = T_camera;
-    rr.tau_free = log(T_camera / RR_THRESHOLD);
     return rr;
 }
 
@@ -964,7 +964,7 @@ static roulette roulette_of(rng *rnd, double T_camera)
 static int survives_roulette(vr_vec3 *T, const roulette *rr)
 {
     double weight = rr->T_camera * max3(vabs(*T)), q;
-    if (weight >= RR_THRESHOLD) return 1;  /* q >= 1: no division at every step */
+    if (weight >= RR_THRESHOLD || rr->T_camera == 0) return 1;  /* q >= 1: no division at every step */
     q = weight / RR_THRESHOLD;
     /* a q below DBL_MIN survives only if xi = 0, and then 1 / q would
        overflow: such a march stops, losing less than 1e-308 of the pixel */
@@ -973,14 +973,33 @@ static int survives_roulette(vr_vec3 *T, const roulette *rr)
     return 1;
 }
 
-/* The same on an optical depth, T = exp(-tau): T / q is tau + log q. */
-static int tau_survives_roulette(vr_vec3 *tau, const roulette *rr)
+/* The camera march's hook (march_camera_ray): the roulette on the camera
+   ray's T after a step, whose light counts fully (T_camera = 1). The T
+   that survives weighs the light found from the next step on. */
+static int step_survives(render_context *ctx, vr_vec3 *T)
+{
+    roulette rr = roulette_of(ctx->rnd, 1);
+    if (ctx->weight == 0) return 1;
+    if (!survives_roulette(T, &rr)) return 0;
+    ctx->weight = max3(*T);
+    return 1;
+}
+
+/* The shadow march's hook (optical_depth): the same on an optical depth,
+   T = exp(-tau), so T / q is tau + log q. Below tau_free = log(T_camera /
+   RR_THRESHOLD), q >= 1: no exp per step, and one log per weight. */
+static int tau_survives(render_context *ctx, vr_vec3 *tau)
 {
     double least = min3(*tau), q;
-    if (least <= rr->tau_free) return 1;  /* q >= 1, without an exp per step */
-    q = exp(rr->tau_free - least);        /* T_camera exp(-least) / RR_THRESHOLD */
-    if (rng_uniform(rr->rnd) >= q) return 0;
-    *tau = add(*tau, v3s(rr->tau_free - least));  /* + log q */
+    if (ctx->weight == 0) return 1;
+    if (ctx->tau_free_weight != ctx->weight) {
+        ctx->tau_free = log(ctx->weight / RR_THRESHOLD);
+        ctx->tau_free_weight = ctx->weight;
+    }
+    if (least <= ctx->tau_free) return 1;
+    q = exp(ctx->tau_free - least);  /* T_camera exp(-least) / RR_THRESHOLD */
+    if (rng_uniform(ctx->rnd) >= q) return 0;
+    *tau = add(*tau, v3s(ctx->tau_free - least));  /* + log q */
     return 1;
 }
 
@@ -1398,6 +1417,17 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
     return track(ctx, r, t_min, t_max, rr->rnd, &tr) ? e.T : v3s(0);
 }
 
+/* The hook of shadow_transmittance(): a shadow ray that no surface blocks
+   takes ratio tracking where the scene says 'transmittance ratio', and in
+   the path tracer, which needs it unbiased; else it is marched (returns 0). */
+static int shadow_tracked(render_context *ctx, ray r, double dist, vr_vec3 *T)
+{
+    roulette rr = roulette_of(ctx->rnd, ctx->weight);
+    if (!ctx->scene->march.ratio && !ctx->scene->integrator.path) return 0;
+    *T = ratio_tracking(ctx, r, 0, dist, &rr);
+    return 1;
+}
+
 /* ======================================================================
    >>noise  The gradient noise behind fbm() (>>density): Perlin's improved
    noise on an integer lattice, hashed per lattice point, and its sum over
@@ -1602,6 +1632,20 @@ static double fbm_lanes(struct noise_memos *memo, vr_vec3 p, int octaves, uint32
 struct noise_memos { int unused; };  /* the plain noise keeps no memo */
 #endif  /* VR_PLAIN_NOISE */
 
+/* The hook of >>density's fBm: the lanes where the context has a memo
+   (a render's threads), fbm() itself without one (the tests pass a
+   context of NULL) or when built with -DVR_PLAIN_NOISE. The lanes equal
+   fbm() bit for bit (lanes_should_equal_the_plain_noise). */
+static double fbm_of(render_context *ctx, vr_vec3 p, int octaves, uint32_t seed)
+{
+#ifndef VR_PLAIN_NOISE
+    if (ctx && ctx->memo) return fbm_lanes(ctx->memo, p, octaves, seed);
+#else
+    (void)ctx;
+#endif
+    return fbm(p, octaves, seed);
+}
+
 /* A fresh render_context for one thread: memo (NULL, or the thread's
    own) is emptied. */
 static render_context context_of(const vr_scene *s, const struct vr_cache *cache, struct noise_memos *memo)
@@ -1675,7 +1719,7 @@ static vr_vec3 tau_to_light(render_context *ctx, vr_vec3 x, vr_vec3 light)
     if (dist == 0) return v3s(0);
     r.origin = x;
     r.dir = scale(to, 1 / dist);
-    return optical_depth(ctx, r, 0, dist, ctx->scene->march.shadow_step, 0.5, NULL);
+    return optical_depth(ctx, r, 0, dist, ctx->scene->march.shadow_step, 0.5);
 }
 
 /* What the node at x of object o's grid stores: tau_to_light(x) where x
@@ -1833,15 +1877,22 @@ static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, con
     return mul(vexp(scale(tau, -1)), T);
 }
 
-/* T_shadow from x in object o to light number light, with the cache: 0 where
-   a surface blocks the light, else the media's transmittance from o's grid. */
-static vr_vec3 cached_shadow_transmittance(render_context *ctx, const vr_object *o, int light, vr_vec3 x,
-                                           vr_vec3 w_light, double dist, rng *rnd)
+/* The hook of next_light(): where the render has a light cache, T_shadow
+   from x in object o to light number light is 0 where a surface blocks the
+   light, else the media's transmittance from o's grid; without a cache
+   the shadow ray is traced (returns 0). */
+static int cached_light(render_context *ctx, const vr_object *o, int light, vr_vec3 x, vr_vec3 w_light,
+                        double dist, vr_vec3 *T)
 {
     const vr_scene *s = ctx->scene;
-    if (light_blocked(s, x, w_light, dist)) return v3s(0);
-    return cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x, w_light,
-                               dist, rnd);
+    ray r;
+    r.origin = x;
+    r.dir = w_light;
+    if (!ctx->cache) return 0;
+    if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) *T = v3s(0);
+    else *T = cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x,
+                                  w_light, dist, ctx->rnd);
+    return 1;
 }
 
 /* Builds the grids of every medium object and light; NULL when out of memory. */
@@ -2039,45 +2090,17 @@ static int collision_event(const march *m, const double *d, vr_vec3 sigma_t, dou
 /* How a free flight ends. */
 enum { FLIGHT_LEAVES, FLIGHT_SCATTERS, FLIGHT_ABSORBED };
 
-/* The light of a point light of the given intensity at distance dist
-   along unit w_light from x, arriving at x:  I T_shadow / r^2, with
-   r^2 at least LIGHT_MIN_DISTANCE^2. T_shadow is 0 behind a surface
-   (light_blocked: exact), else ratio tracking (>>ratio: unbiased), with
-   the roulette of a shadow ray whose light reaches the camera times
-   weight in (0, 1]. */
-static vr_vec3 light_arriving(render_context *ctx, vr_vec3 x, vr_vec3 w_light, double dist, vr_vec3 intensity,
-                              double weight, rng *rnd)
-{
-    double r = max2(dist, LIGHT_MIN_DISTANCE);
-    roulette rr;
-    ray shadow;
-    ctx->stats.shadow_rays++;
-    if (light_blocked(ctx->scene, x, w_light, dist)) return v3s(0);
-    shadow.origin = x;
-    shadow.dir = w_light;
-    rr = roulette_of(rnd, weight);
-    return mul(scale(intensity, 1 / (r * r)), ratio_tracking(ctx, shadow, 0, dist, &rr));
-}
-
 /* Next-event estimation at a medium vertex x (docs/theory.md, "Next-event
    estimation"): the light that the point lights send straight to x and
-   that x scatters towards w_camera,
+   that x scatters towards w_camera (next_light, Part I),
      L_direct = sum_lights f_p(w_camera, w_light) I T_shadow / r^2
-   (the vertex's sigma_s / sigma_bar is in the path's throughput already). */
-static vr_vec3 light_at_medium(render_context *ctx, vr_vec3 x, vr_vec3 w_camera, double g, double weight,
-                               rng *rnd)
+   (the vertex's sigma_s / sigma_bar is in the path's throughput already).
+   Its shadow rays take ratio tracking (shadow_tracked): unbiased. */
+static vr_vec3 light_at_medium(render_context *ctx, vr_vec3 x, vr_vec3 w_camera, double g)
 {
-    const vr_scene *s = ctx->scene;
     vr_vec3 sum = v3s(0);
-    int i;
-    for (i = 0; i < s->n_lights; i++) {
-        vr_vec3 to_light = sub(s->lights[i].position, x), w_light;
-        double dist = length(to_light);
-        if (dist == 0) continue;  /* no direction to a light exactly here */
-        w_light = scale(to_light, 1 / dist);
-        sum = add(sum, scale(light_arriving(ctx, x, w_light, dist, s->lights[i].intensity, weight, rnd),
-                             hg_eval(g, w_camera, w_light)));
-    }
+    light_loop l = {.ctx = ctx, .x = x};
+    while (next_light(&l)) sum = add(sum, scale(l.L, hg_eval(g, w_camera, l.w_light)));
     return sum;
 }
 
@@ -2161,26 +2184,6 @@ static int free_flight(render_context *ctx, ray r, double t_max, vr_vec3 *beta, 
     return FLIGHT_SCATTERS;
 }
 
-/* Next-event estimation at a Lambertian surface vertex, as shade_surface:
-     L_direct = albedo / pi sum_lights I max(0, cos_theta) T_shadow / r^2 */
-static vr_vec3 light_at_surface(render_context *ctx, const hit *h, vr_vec3 albedo, double weight, rng *rnd)
-{
-    const vr_scene *s = ctx->scene;
-    vr_vec3 sum = v3s(0);
-    int i;
-    for (i = 0; i < s->n_lights; i++) {
-        vr_vec3 to_light = sub(s->lights[i].position, h->point), w_light;
-        double dist = length(to_light), cos_theta;
-        if (dist == 0) continue;
-        w_light = scale(to_light, 1 / dist);
-        cos_theta = dot(h->normal, w_light);
-        if (cos_theta <= 0) continue;  /* the light is behind the surface */
-        sum = add(sum, scale(light_arriving(ctx, h->point, w_light, dist, s->lights[i].intensity, weight, rnd),
-                             cos_theta));
-    }
-    return scale(mul(albedo, sum), 1 / PI);
-}
-
 /* One path from the camera along r (docs/theory.md, "12. Multiple
    scattering"): with beta the path throughput (1 at the camera),
      L = sum over flights of beta e(x) / sigma_bar at each tentative collision
@@ -2202,9 +2205,10 @@ static vr_vec3 light_at_surface(render_context *ctx, const hit *h, vr_vec3 albed
    ray left or reached a surface (delta tracking's estimate of its
    transmittance, 0 after a collision); tau 0; steps, the path's tentative
    collisions. */
-static vr_vec3 path_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
+static vr_vec3 path_terms(render_context *ctx, ray r, ray_terms *t)
 {
     const vr_scene *s = ctx->scene;
+    rng *rnd = ctx->rnd;
     vr_vec3 beta = v3s(1), *after_first = NULL;  /* the term that the light after the first vertex goes to */
     roulette rr = roulette_of(rnd, 1);
     long collisions = 0;
@@ -2214,7 +2218,7 @@ static vr_vec3 path_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
         hit h = {0};  /* set on a hit; zeroed so no compiler thinks it is read unset */
         int on_surface = nearest_surface(s, r, hit_epsilon(r.origin), INFINITY, &h), end;
         vr_vec3 L_e = v3s(0), w_camera = scale(r.dir, -1), x;
-        double t_hit = 0, g = 0, weight;
+        double t_hit = 0, g = 0;
         end = free_flight(ctx, r, on_surface ? h.t : INFINITY, &beta, &L_e, rnd, &t_hit, &g, &collisions);
         if (depth == s->integrator.max_depth) L_e = v3s(0);  /* no interaction left for an emitting point */
         if (depth == 0) {
@@ -2232,18 +2236,18 @@ static vr_vec3 path_terms(render_context *ctx, ray r, rng *rnd, ray_terms *t)
         if (depth == s->integrator.max_depth) break;  /* no more scattering events */
         depth++;
         ctx->stats.path_vertices++;
-        weight = min2(1, max3(beta));  /* what a shadow ray's light counts for, for its roulette */
+        ctx->weight = min2(1, max3(beta));  /* what a shadow ray's light counts for, for its roulette */
         if (end == FLIGHT_SCATTERS) {
             if (!after_first) after_first = &t->scattering;
             x = ray_at(r, t_hit);
-            *after_first = add(*after_first, mul(beta, light_at_medium(ctx, x, w_camera, g, weight, rnd)));
+            *after_first = add(*after_first, mul(beta, light_at_medium(ctx, x, w_camera, g)));
             r.dir = hg_sample(g, w_camera, rng_uniform(rnd), rng_uniform(rnd));
             beta = scale(beta, hg_eval(g, w_camera, r.dir) / hg_pdf(g, w_camera, r.dir));  /* f_p / pdf: 1 exactly */
         } else {
             vr_vec3 albedo = s->materials[s->objects[h.object].material].albedo;
             if (!after_first) after_first = &t->surface;
             x = h.point;
-            *after_first = add(*after_first, mul(beta, light_at_surface(ctx, &h, albedo, weight, rnd)));
+            *after_first = add(*after_first, mul(beta, shade_surface(ctx, &h)));  /* as the march shades it */
             r.dir = cosine_sample(h.normal, rng_uniform(rnd), rng_uniform(rnd));
             beta = mul(beta, albedo);  /* albedo / pi cos_theta / pdf */
         }
@@ -2369,7 +2373,7 @@ static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL :
 static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, int y,
                             int spp, uint64_t seed, float *aov)
 {
-    vr_vec3 (*radiance_of)(render_context *, ray, rng *, ray_terms *) =
+    vr_vec3 (*radiance_of)(render_context *, ray, ray_terms *) =
         ctx->scene->integrator.path ? path_terms : radiance_terms;  /* >>path, or the lecture's integrator */
     rng rnd = rng_for_pixel(seed, (uint64_t)y * (uint64_t)c->width + (uint64_t)x);
     vr_vec3 sum = v3s(0), layer[6];
@@ -2379,7 +2383,9 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
     for (i = 0; i < spp; i++) {
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
-        sum = add(sum, radiance_of(ctx, camera_ray(c, x + u, y + v), &rnd, &t));
+        ctx->rnd = &rnd;
+        ctx->weight = 1;  /* a camera ray's light counts fully */
+        sum = add(sum, radiance_of(ctx, camera_ray(c, x + u, y + v), &t));
         layer[0] = add(layer[0], t.surface);
         layer[1] = add(layer[1], t.background);
         layer[2] = add(layer[2], t.emission);

@@ -167,7 +167,7 @@ generate() {
       each("swap", "[0]", "[2]"); each("swap", "[2]", "[0]"); each("swap", "[1]", "[0]")
       each("swap", "o->min", "o->max"); each("swap", "o->max", "o->min")
       each("swap", "sigma_s", "sigma_a"); each("swap", "d[k]", "1")
-      each("swap", "w_camera", "scale(w_camera, -1)"); each("swap", "T_camera, rnd", "1, rnd")
+      each("swap", "w_camera", "scale(w_camera, -1)")
       each("swap", "nx,", "nxy,"); each("swap", "* nx", "* nxy")
       numbers()
       if ($0 ~ /;[ \t]*$/ && $0 !~ /^[ \t]*(return|(const )?(double|int|long|size_t|vr_vec3|ray|march|float)[ \t])/) emit("drop", "")

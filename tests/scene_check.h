@@ -7,7 +7,9 @@ static vr_vec3 radiance(const vr_scene *s, ray r, rng *rnd)
 {
     ray_terms t;
     render_context ctx = context_of(s, NULL, NULL);
-    return s->integrator.path ? path_terms(&ctx, r, rnd, &t) : radiance_terms(&ctx, r, rnd, &t);
+    ctx.rnd = rnd;
+    ctx.weight = 1;  /* as a render's camera ray */
+    return s->integrator.path ? path_terms(&ctx, r, &t) : radiance_terms(&ctx, r, &t);
 }
 
 /* 1 when text holds printable ASCII only (0x20..0x7e), as every message must. */

@@ -58,7 +58,18 @@ static render_context tc;
 static render_context *ctx(const vr_scene *s)
 {
     if (tc.scene != s) tc = context_of(s, NULL, NULL);
+    tc.weight = 0;  /* no roulette: the lecture's plain marches */
     return &tc;
+}
+
+/* The same context as a render's pixel holds it: the random numbers rnd,
+   and the roulette of light that counts weight in (0, 1] (1: a camera ray's). */
+static render_context *ctx_rr(const vr_scene *s, rng *rnd, double weight)
+{
+    render_context *c = ctx(s);
+    c->rnd = rnd;
+    c->weight = weight;
+    return c;
 }
 
 static vr_vec3 exp_neg(vr_vec3 tau) { return vexp(scale(tau, -1)); }
@@ -149,11 +160,11 @@ static void transmittance_should_match_beer_lambert_for_any_step(void **state)
     s->media[0].density.amplitude = 0;            /* ... of a density that is 1 */
     for (i = 0; i < COUNT(steps); i++)
         for (j = 0; j < COUNT(xis); j++) {
-            vr_vec3 T = exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j], NULL));
+            vr_vec3 T = exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j]));
             assert_rgb_near(T, expected, 1e-12);
         }
     s->media[0].density.kind = VR_DENSITY_CONSTANT;  /* the closed-form span */
-    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), expected, 1e-12);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5)), expected, 1e-12);
     vr_scene_free(s);
 }
 
@@ -162,13 +173,13 @@ static void transmittance_of_an_empty_segment_should_be_one(void **state)
     vr_scene *s = scene_of(slab_scene);
     (void)state;
     /* a ray that misses the medium */
-    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 3, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 3, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5)), v3s(1), 0);
     /* a segment that ends before the medium, and one of zero length inside it */
-    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 4.9, 0.1, 0.5, NULL)), v3s(1), 0);
-    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6, 6, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 4.9, 0.1, 0.5)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6, 6, 0.1, 0.5)), v3s(1), 0);
     /* a medium with sigma_t = 0 */
     s->media[0].sigma_a = s->media[0].sigma_s = v3s(0);
-    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5, NULL)), v3s(1), 0);
+    assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5)), v3s(1), 0);
     vr_scene_free(s);
 }
 
@@ -181,10 +192,10 @@ static void overlapping_media_should_add_their_coefficients(void **state)
                            "box min 0 -1 -1 max 2 1 1 medium a\n"
                            "box min 1 -1 -1 max 3 1 1 medium b\n");
     (void)state;
-    assert_rgb_near(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5, NULL), v3s(6), 1e-12);
+    assert_rgb_near(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5), v3s(6), 1e-12);
     /* T(a, c) = T(a, b) T(b, c): split at x = 1.5 (t = 6.5) */
-    assert_rgb_near(add(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5, NULL),
-                        optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5, NULL)),
+    assert_rgb_near(add(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5),
+                        optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5)),
                     v3s(6), 1e-12);
     vr_scene_free(s);
 }
@@ -212,7 +223,7 @@ static double noise_tau_exact(const vr_scene *s)
 
 static double noise_tau(const vr_scene *s, double step, double xi)
 {
-    return optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, step, xi, NULL).x;
+    return optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, step, xi).x;
 }
 
 static void quadrature_error_should_shrink_with_the_step(void **state)
@@ -302,7 +313,7 @@ static void camera_transmittance_should_use_each_steps_length(void **state)
                 march_begin(&m, ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], steps[i], xi, 0);
                 while (march_next(&m)) n_dt += m.step;
                 dt_for_dz.value = exp_neg(scale(v3(0.5, 0.6, 0.7), n_dt));
-                march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], &rnd, &T);
+                march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], &T);
                 expect_rgb("T_camera", T.T_camera, exp_neg(scale(v3(0.5, 0.6, 0.7), depth[j])), 1e-12, &dt_for_dz, 1);
                 first = rnd;
             }
@@ -355,10 +366,10 @@ static void ratio_tracking_should_be_unbiased(void **state)
     /* the quadrature's bias is small for a smooth medium (0.001 at step 1,
        about one standard error here), but at step 1.6 for this chord of 1.9
        it is about 100: a march in disguise would fail this test */
-    for (k = 0; k < K; k++) quadrature += exp(-optical_depth(ctx(s), r, 0, 4, 1.6, (k + 0.5) / K, NULL).z) / K;
+    for (k = 0; k < K; k++) quadrature += exp(-optical_depth(ctx(s), r, 0, 4, 1.6, (k + 0.5) / K).z) / K;
     assert_true(quadrature - exact.z > 4.5 * se.z);
     /* noise: against a fine midpoint march, whose tau is exact to ~1e-8 */
-    T_noise = exp_neg(optical_depth(ctx(s), through_noise, 0, 4, 1e-4, 0.5, NULL));
+    T_noise = exp_neg(optical_depth(ctx(s), through_noise, 0, 4, 1e-4, 0.5));
     ratio_mean(s, through_noise, 4, N, 22, 1, &mean, &se);
     assert_true(T_noise.x > 0.05 && T_noise.x < 0.9);
     assert_near(mean.x, T_noise.x, 4.5 * se.x);
@@ -395,7 +406,7 @@ static void emission_absorption_should_match_closed_form(void **state)
             ray_terms T;
             vr_vec3 L;
             s->march.step = steps[i];
-            L = march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
+            L = march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T);
             assert_rgb_near(L, expected, 1e-12);
             assert_rgb_near(T.T_camera, v3(exp(-1.6), 1, exp(-4)), 1e-12);
             assert_rgb_near(T.emission, expected, 1e-12);  /* no light: all of it emission */
@@ -453,7 +464,7 @@ static void emission_should_follow_the_density_of_overlapping_media(void **state
         no_d.value = add(no_d.value, mul(T, mul(e_no_d, w)));
         T = mul(T, exp_neg(scale(sigma_t, m.dz)));
     }
-    march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &out);
+    march_camera_ray(ctx_rr(s, &rnd, 1), r, 0, INFINITY, &out);
     assert_true(expected.x > 0.5 && expected.z > 0.5);
     expect_rgb("L_e", out.emission, expected, 1e-12, &no_d, 1);
     assert_rgb_near(out.T_camera, T, 1e-12);
@@ -534,7 +545,7 @@ static void single_scattering_should_match_a_high_order_quadrature(void **state)
                 for (k = 0; k < K; k++) {
                     rng rnd = rng_for_pixel(3, (uint64_t)k);
                     ray_terms T;
-                    mean += march_camera_ray(ctx(s), ray_of(-4, 0.3, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).y / K;
+                    mean += march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-4, 0.3, 0, 1, 0, 0), 0, INFINITY, &T).y / K;
                 }
                 assert_true(expected > 1e-3);
                 assert_near(mean, expected, 2e-3 * expected);
@@ -605,12 +616,13 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         vr_vec3 to_light = sub(s->lights[i].position, x);
         double dist = length(to_light);
         ray r = {x, scale(to_light, 1 / dist)};
-        assert_rgb_near(shadow_transmittance(ctx(s), x, r.dir, dist, 1, &rnd),
-                        exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5, NULL)), 1e-12);
+        assert_rgb_near(shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist),
+                        exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5)), 1e-12);
     }
     s->media[1].density.kind = VR_DENSITY_CONSTANT;
     s->march.jitter = 1;
-    expect_rgb("S", in_scattering(&m, d, x, w_camera, 1, &rnd), expected, 1e-12, wrong, COUNT(wrong));
+    ctx_rr(s, &rnd, 1);  /* m's context */
+    expect_rgb("S", in_scattering(&m, d, x, w_camera), expected, 1e-12, wrong, COUNT(wrong));
     vr_scene_free(s);
 }
 
@@ -674,8 +686,9 @@ static void opaque_blockers_should_cast_hard_shadows(void **state)
     march_begin(&m, ctx(s), ray_of(0.5, 1.5, -1, 0, 0, 1), 0, INFINITY, 0.1, 0.5, 0);
     assert_true(march_span(&m));
     assert_int_equal(m.n, 1);
-    assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0), 1, &rnd), v3s(0), 0);
-    assert_true(in_scattering(&m, d, v3(0.5, 1.5, 0), v3(0, 1, 0), 1, &rnd).x > 0);
+    ctx_rr(s, &rnd, 1);  /* m's context */
+    assert_rgb_near(in_scattering(&m, d, v3(0, 0.5, 0), v3(0, 1, 0)), v3s(0), 0);
+    assert_true(in_scattering(&m, d, v3(0.5, 1.5, 0), v3(0, 1, 0)).x > 0);
     vr_scene_free(s);
 }
 
@@ -689,8 +702,8 @@ static void surfaces_should_be_dark_behind_an_opaque_blocker(void **state)
     rng rnd = rng_for_pixel(0, 0);
     (void)state;
     /* the floor below the blocker is dark; a point beside it is lit */
-    assert_rgb_near(shade_surface(ctx(s), &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}, 1, &rnd), v3s(0), 0);
-    assert_true(shade_surface(ctx(s), &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}, 1, &rnd).x > 0);
+    assert_rgb_near(shade_surface(ctx_rr(s, &rnd, 1), &(hit){0, v3(0, 0, 0), v3(0, 1, 0), 0}), v3s(0), 0);
+    assert_true(shade_surface(ctx_rr(s, &rnd, 1), &(hit){0, v3(3, 0, 0), v3(0, 1, 0), 0}).x > 0);
     vr_scene_free(s);
 }
 
@@ -715,8 +728,8 @@ static void jitter_off_should_use_the_midpoint(void **state)
     (void)state;
     s->march.jitter = 0;
     s->march.step = 0.3;
-    march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &a, &T1);
-    march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &b, &T2);
+    march_camera_ray(ctx_rr(s, &a, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T1);
+    march_camera_ray(ctx_rr(s, &b, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T2);
     assert_true(T1.T_camera.x == T2.T_camera.x);  /* no random numbers involved */
     assert_true(T1.T_camera.x < 0.5);
     assert_near(T1.T_camera.x, exp(-noise_tau(s, 0.3, 0.5)), 1e-14);
@@ -740,7 +753,7 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
     for (k = 0; k < N; k++) {
         rng rnd = rng_for_pixel(11, (uint64_t)k);
         ray_terms T;
-        double L = march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T).x;
+        double L = march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T).x;
         sum += L;
         sum2 += L * L;
     }
@@ -770,7 +783,7 @@ static void camera_roulette_should_keep_the_transmittance_unbiased(void **state)
     for (k = 0; k < N; k++) {
         rng rnd = rng_for_pixel(13, (uint64_t)k);
         ray_terms T;
-        march_camera_ray(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &rnd, &T);
+        march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T);
         sum += T.T_camera.x;
         sum2 += T.T_camera.x * T.T_camera.x;
     }
@@ -795,7 +808,7 @@ static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **st
     const int N = 100000;
     const double T_camera[2] = {1, 0.05}, max_steps[2] = {38, 21};  /* of 40; about 36 and 18 */
     ray r = ray_of(-1.5, 0, 0, 1, 0, 0);
-    double plain = exp(-optical_depth(ctx(s), r, 0, 4.5, 0.05, 0.5, NULL).x);
+    double plain = exp(-optical_depth(ctx(s), r, 0, 4.5, 0.05, 0.5).x);
     int i, k;
     (void)state;
     for (i = 0; i < 2; i++) {
@@ -803,7 +816,7 @@ static void russian_roulette_should_keep_shadow_transmittance_unbiased(void **st
         double sum = 0, sum2 = 0, mean, se;
         for (k = 0; k < N; k++) {
             rng rnd = rng_for_pixel(12, (uint64_t)k);
-            double T = shadow_transmittance(ctx(s), r.origin, r.dir, 4.5, T_camera[i], &rnd).x;
+            double T = shadow_transmittance(ctx_rr(s, &rnd, T_camera[i]), r.origin, r.dir, 4.5).x;
             sum += T;
             sum2 += T * T;
         }
@@ -858,8 +871,8 @@ static void cache_nodes_should_hold_the_marched_shadow_transmittance(void **stat
                 r.dir = w;
                 interpolated_tau(g, x, tau);  /* at a node: the node's own value */
                 T = vexp(v3(-tau[0], -tau[1], -tau[2]));
-                assert_rgb_near(T, exp_neg(optical_depth(ctx(s), r, 0, dist, 0.02, 0.5, NULL)), 1e-6);
-                shadowed += light_blocked(s, x, w, dist);
+                assert_rgb_near(T, exp_neg(optical_depth(ctx(s), r, 0, dist, 0.02, 0.5)), 1e-6);
+                shadowed += nearest_surface(s, r, hit_epsilon(x), dist, NULL);
             }
     assert_true(shadowed > 0);  /* the ball's shadow is in the grid */
     assert_true(skipped > 0);   /* and some of the box's corners were skipped */
@@ -968,8 +981,9 @@ static double cache_error_in_image(const char *text)
                 shadow.origin = p;
                 shadow.dir = scale(to, 1 / dist);
                 T_shadow = nearest_surface(s, shadow, hit_epsilon(p), dist, NULL) ? 0 :
-                           exp(-optical_depth(&exact, shadow, 0, dist, s->march.shadow_step, 0.5, NULL).y);
-                L_cached += T * in_scattering(&m, d, p, scale(r.dir, -1), 1, &rnd).y * weight;
+                           exp(-optical_depth(&exact, shadow, 0, dist, s->march.shadow_step, 0.5).y);
+                cached.rnd = &rnd;  /* and no roulette: its weight is 0 */
+                L_cached += T * in_scattering(&m, d, p, scale(r.dir, -1)).y * weight;
                 L_exact += T * d[0] * fog->sigma_s.y / (4 * PI) * s->lights[0].intensity.y / (dist * dist) *
                            T_shadow * weight;
                 T *= exp(-sigma_t.y * m.dz);
@@ -1191,7 +1205,7 @@ static void puff_optical_depth_should_match_its_closed_form(void **state)
     (void)state;
     for (i = 0; i < COUNT(b); i++) {
         double h = sqrt(1 - b[i] * b[i]);
-        assert_near(optical_depth(ctx(s), ray_of(-5, b[i], 0, 1, 0, 0), 0, INFINITY, 0.001, 0.5, NULL).x,
+        assert_near(optical_depth(ctx(s), ray_of(-5, b[i], 0, 1, 0, 0), 0, INFINITY, 0.001, 0.5).x,
                     2 * 16 * pow(h, 5) / 15, 1e-6);
     }
     vr_scene_free(s);
@@ -2772,7 +2786,7 @@ static estimate path_estimate(const vr_scene *s, ray r, long n, uint64_t seed)
     memset(&e, 0, sizeof e);
     for (i = 0; i < n; i++) {
         ray_terms t;
-        estimate_add(&e, path_terms(ctx(s), r, &rnd, &t));
+        estimate_add(&e, path_terms(ctx_rr(s, &rnd, 1), r, &t));
     }
     return e;
 }
@@ -3026,6 +3040,7 @@ static void hg_sampling_should_follow_its_pdf(void **state)
 static vr_vec3 path_with_uniform_directions(render_context *c, ray r, rng *rnd)
 {
     const vr_scene *s = c->scene;
+    c->rnd = rnd;
     vr_vec3 L = v3s(0), beta = v3s(1);
     int depth;
     for (depth = 0;; depth++) {
@@ -3044,13 +3059,15 @@ static vr_vec3 path_with_uniform_directions(render_context *c, ray r, rng *rnd)
         if (depth == s->integrator.max_depth) break;
         if (end == FLIGHT_SCATTERS) {
             x = ray_at(r, t_hit);
-            L = add(L, mul(beta, light_at_medium(c, x, w_camera, g, 1, rnd)));
+            c->weight = 1;
+            L = add(L, mul(beta, light_at_medium(c, x, w_camera, g)));
             r.dir = direction_around(scale(w_camera, -1), cos_theta, phi);
             beta = scale(beta, 4 * PI * hg_eval(g, w_camera, r.dir));
         } else {
             vr_vec3 albedo = s->materials[s->objects[h.object].material].albedo;
             x = h.point;
-            L = add(L, mul(beta, light_at_surface(c, &h, albedo, 1, rnd)));
+            c->weight = 1;
+            L = add(L, mul(beta, shade_surface(c, &h)));
             r.dir = direction_around(h.normal, fabs(cos_theta), phi);
             beta = mul(beta, scale(albedo, 2 * fabs(cos_theta)));
         }
@@ -3416,7 +3433,7 @@ static void path_chromatic_media_should_be_unbiased_per_channel(void **state)
     ray r = ray_of(-5, 0.2, 0.1, 1, 0, 0);
     ray_terms t;
     rng rnd = rng_for_pixel(19, 0);
-    vr_vec3 expected = march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &t);
+    vr_vec3 expected = march_camera_ray(ctx_rr(s, &rnd, 1), r, 0, INFINITY, &t);
     estimate e;
     (void)state;
     assert_true(max3(t.T_camera) < 0.9 && min3(t.emission) > 0.05);  /* a reference with something in it */
