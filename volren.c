@@ -9,22 +9,32 @@
      >>vec         vector math
      >>rng         random numbers: one stream per pixel
      >>geometry    rays against spheres and boxes
-     >>density     media and their density fields d(x): puff, fBm noise, plume, voxel grid
+     >>density     media and their density fields d(x): puff, fBm noise, voxel grid
      >>phase       isotropic and Henyey-Greenstein phase functions
-     >>march       the spans and steps of a ray, optical depth, shadow rays
+     >>march       the spans and steps of a ray, optical depth, shadow rays, the lights
      >>integrator  the simple volume integrator of one camera ray
-     >>camera      pixels to rays
-   Part II, beyond the lecture: each optional, each hooked into Part I at
-   one named call, each tested against what it stands in for.
-     >>roulette    Russian roulette for the marches
-     >>majorant    majorants: one per medium, a grid of them per object, the walk of tentative collisions
-     >>ratio       ratio tracking: unbiased shadow rays without a step
-     >>noise       the gradient noise and fBm that >>density's densities call
-     >>lanes       the fast noise: the same fBm, four octaves at once
-     >>cache       the light cache: the media's optical depth on a grid
-     >>path        the path tracer: multiple scattering (integrator path)
+   Part II, beyond the lecture: each optional, each tested against what it
+   stands in for, each reaching Part I through its hook, called at one
+   place, with its state in the render context:
+                                                     hook            called in
+     >>plume       the plume, a density of fBm       plume_profile   density_at
+     >>roulette    Russian roulette for the marches  step_survives   march_camera_ray
+                                                     tau_survives    optical_depth
+     >>majorant    majorants: one per medium, a grid of them per object, the
+                   walk of tentative collisions (for >>ratio and >>path)
+     >>ratio       ratio tracking: unbiased shadow   shadow_tracked  shadow_transmittance
+                   rays without a step
+     >>noise       the gradient noise and fBm that   fbm             (a library)
+                   >>density's densities call
+     >>lanes       the fast noise: the same fBm,     fbm_of          density_at (and
+                   four octaves at once                              plume_profile)
+     >>cache       the light cache: the media's      cached_light    next_light
+                   optical depth on a grid
+     >>path        the path tracer: multiple         path_terms      render_pixel (Part III)
+                   scattering (integrator path)
    Part III, the framework.
      >>errors      messages and allocations
+     >>camera      pixels to camera rays
      >>render      a pixel's samples, the parallel render loop, runs of seeds
      >>parser      scene text to vr_scene, with FILE:LINE errors
      >>output      PNG and EXR, written atomically (and >>grid files, .vol)
@@ -66,12 +76,10 @@
 
 /* A ray that leaves a point x ignores hits closer than hit_epsilon(x), so
    it does not find the surface it starts on again through rounding: the
-   larger of HIT_EPSILON (scene units; the scenes are 0.1 to 100 units
-   across) and HIT_RELATIVE |x| (|x| its largest coordinate). A double
-   resolves a coordinate x to 2.2e-16 |x| (1e12 to 1.2e-4), so far from the
-   origin a fixed epsilon would be below the rounding of the hit point and
-   a surface would shadow itself (acne); HIT_RELATIVE is about 450 of those
-   steps. Below |x| = 1e7 the epsilon is HIT_EPSILON. */
+   larger of HIT_EPSILON (scene units; scenes are 0.1 to 100 units across)
+   and HIT_RELATIVE |x| (|x| its largest coordinate), about 450 times the
+   rounding of a double, 2.2e-16 |x|: far from the origin a fixed epsilon
+   would be below it, and a surface would shadow itself (acne). */
 #define HIT_EPSILON 1e-6
 #define HIT_RELATIVE 1e-13
 
@@ -317,12 +325,10 @@ typedef struct {
     vr_stats               stats;   /* what this thread did, summed by vr_render */
 } render_context;
 
-/* fBm as a render takes it: from the fast noise (>>lanes, beyond the
-   lecture), the same values as fbm() bit for bit, four octaves at a time. */
+/* fBm as a render takes it, from the fast noise (>>lanes): fbm() bit for bit. */
 static double fbm_of(render_context *ctx, vr_vec3 p, int octaves, uint32_t seed);
 
-/* A rising plume in the object's box, a column of fBm (>>plume, beyond
-   the lecture). */
+/* A rising plume in the object's box, a column of fBm (>>plume). */
 static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p);
 
 /* A voxel grid spans the object's bounding box; its values sit at the voxel
@@ -580,14 +586,11 @@ static inline vr_vec3 extinction_at(const march *m, vr_vec3 x, double *d)
     return sigma_t;
 }
 
-/* Part II (beyond the lecture) hooks into this part at four named calls,
-   each optional, each tested against the plain computation it stands in
-   for, and each keeping its state in the render context:
-     step_survives()   the camera march's step: Russian roulette (>>roulette)
-     tau_survives()    the shadow march's step: the same on tau (>>roulette)
-     shadow_tracked()  shadow_transmittance(): ratio tracking (>>ratio)
-     cached_light()    next_light(): the light cache (>>cache)
-   and fbm_of() above hands density_at() the fast noise (>>lanes). */
+/* The hooks of Part II (beyond the lecture) in the march, as the table of
+   contents lists them: the roulette at each step of the camera's march and
+   of a shadow ray's, ratio tracking for a shadow ray, the light cache for
+   a light's T_shadow. Each is optional and tested against what it stands
+   in for. */
 static int step_survives(render_context *ctx, vr_vec3 *T);
 static int tau_survives(render_context *ctx, vr_vec3 *tau);
 static int shadow_tracked(render_context *ctx, ray r, double dist, vr_vec3 *T);
@@ -609,10 +612,7 @@ static vr_vec3 optical_depth(render_context *ctx, ray r, double t_min, double t_
         /* SOLUTION BEGIN transmittance */
         tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
         /* SOLUTION END */
-        if (!tau_survives(ctx, &tau)) {
-            tau = v3s(INFINITY);
-            break;
-        }
+        if (!tau_survives(ctx, &tau)) break;  /* tau = infinity: the light is lost */
     }
     ctx->stats.shadow_steps += (uint64_t)m.steps;
     return tau;
@@ -793,17 +793,13 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
         T = mul(T, vexp(scale(sigma_t, -m.dz)));
         /* SOLUTION END */
         tau = add(tau, scale(sigma_t, m.dz));  /* for the optical depth AOV */
-        if (!step_survives(ctx, &T)) {
-            T = v3s(0);  /* nothing behind can be seen */
-            break;
-        }
+        if (!step_survives(ctx, &T)) break;  /* T = 0: nothing behind can be seen */
     }
     out->emission = L_e;
     out->scattering = L_s;
     out->T_camera = T;
     out->tau = tau;
     out->steps = (double)m.steps;
-    ctx->stats.camera_steps += (uint64_t)m.steps;
     return add(L_e, L_s);
     /* FULL END */
 }
@@ -847,48 +843,10 @@ static vr_vec3 radiance_terms(render_context *ctx, ray r, ray_terms *t)
     /* FULL END */
 }
 
-
-/* ======================================================================
-   >>camera
-   ====================================================================== */
-
-typedef struct {
-    vr_vec3 eye, forward, right, up;  /* orthonormal frame; right-handed */
-    double  tan_half;                 /* tan(fov / 2) */
-    double  aspect;                   /* width / height */
-    int     width, height;            /* pixels */
-} camera_frame;
-
-/* right = normalize(cross(forward, up)), up' = cross(right, forward). */
-static camera_frame camera_frame_of(const vr_scene *s)
-{
-    camera_frame c;
-    c.eye = s->camera.eye;
-    c.forward = normalize(sub(s->camera.target, s->camera.eye));
-    c.right = normalize(cross(c.forward, s->camera.up));
-    c.up = cross(c.right, c.forward);
-    c.tan_half = tan(0.5 * s->camera.fov * PI / 180.0);
-    c.width = s->width;
-    c.height = s->height;
-    c.aspect = (double)s->width / s->height;
-    return c;
-}
-
-/* The ray through image position (px, py), pixel (0, 0) top-left:
-     dir = forward + (2 px / W - 1) tan(fov/2) (W/H) right + (1 - 2 py / H) tan(fov/2) up' */
-static ray camera_ray(const camera_frame *c, double px, double py)
-{
-    ray r;
-    double sx = (2 * px / c->width - 1) * c->tan_half * c->aspect;
-    double sy = (1 - 2 * py / c->height) * c->tan_half;
-    r.origin = c->eye;
-    r.dir = normalize(add(c->forward, add(scale(c->right, sx), scale(c->up, sy))));
-    return r;
-}
-
 /* ######################################################################
-   Part II: beyond the lecture. Each piece is optional, hooks into Part I
-   at one named place, and is tested against what it stands in for.
+   Part II: beyond the lecture. Each piece is optional, reaches Part I
+   through the hook the table of contents names, and is tested against
+   what it stands in for.
    ###################################################################### */
 
 /* ======================================================================
@@ -974,20 +932,25 @@ static int survives_roulette(vr_vec3 *T, const roulette *rr)
 }
 
 /* The camera march's hook (march_camera_ray): the roulette on the camera
-   ray's T after a step, whose light counts fully (T_camera = 1). The T
-   that survives weighs the light found from the next step on. */
+   ray's T after a step, whose light counts fully (T_camera = 1); a march
+   that stops has T = 0. The T that survives weighs the light found from
+   the next step on. */
 static int step_survives(render_context *ctx, vr_vec3 *T)
 {
     roulette rr = roulette_of(ctx->rnd, 1);
     if (ctx->weight == 0) return 1;
-    if (!survives_roulette(T, &rr)) return 0;
+    if (!survives_roulette(T, &rr)) {
+        *T = v3s(0);
+        return 0;
+    }
     ctx->weight = max3(*T);
     return 1;
 }
 
 /* The shadow march's hook (optical_depth): the same on an optical depth,
-   T = exp(-tau), so T / q is tau + log q. Below tau_free = log(T_camera /
-   RR_THRESHOLD), q >= 1: no exp per step, and one log per weight. */
+   T = exp(-tau), so T / q is tau + log q, and a march that stops has tau
+   = infinity. Below tau_free = log(T_camera / RR_THRESHOLD), q >= 1: no
+   exp per step, and one log per weight. */
 static int tau_survives(render_context *ctx, vr_vec3 *tau)
 {
     double least = min3(*tau), q;
@@ -998,7 +961,10 @@ static int tau_survives(render_context *ctx, vr_vec3 *tau)
     }
     if (least <= ctx->tau_free) return 1;
     q = exp(ctx->tau_free - least);  /* T_camera exp(-least) / RR_THRESHOLD */
-    if (rng_uniform(ctx->rnd) >= q) return 0;
+    if (rng_uniform(ctx->rnd) >= q) {
+        *tau = v3s(INFINITY);
+        return 0;
+    }
     *tau = add(*tau, v3s(ctx->tau_free - least));  /* + log q */
     return 1;
 }
@@ -2255,7 +2221,6 @@ static vr_vec3 path_terms(render_context *ctx, ray r, ray_terms *t)
         r.origin = x;
     }
     t->steps = (double)collisions;
-    ctx->stats.camera_steps += (uint64_t)collisions;
     return add(add(t->surface, t->background), add(t->emission, t->scattering));
 }
 
@@ -2364,6 +2329,44 @@ static void *alloc(size_t size) { return alloc_fails() ? NULL : malloc(size); }
 static void *alloc_zeroed(size_t n, size_t size) { return alloc_fails() ? NULL : calloc(n, size); }
 
 /* ======================================================================
+   >>camera  Pixels to camera rays: a pinhole camera.
+   ====================================================================== */
+
+typedef struct {
+    vr_vec3 eye, forward, right, up;  /* orthonormal frame; right-handed */
+    double  tan_half;                 /* tan(fov / 2) */
+    double  aspect;                   /* width / height */
+    int     width, height;            /* pixels */
+} camera_frame;
+
+/* right = normalize(cross(forward, up)), up' = cross(right, forward). */
+static camera_frame camera_frame_of(const vr_scene *s)
+{
+    camera_frame c;
+    c.eye = s->camera.eye;
+    c.forward = normalize(sub(s->camera.target, s->camera.eye));
+    c.right = normalize(cross(c.forward, s->camera.up));
+    c.up = cross(c.right, c.forward);
+    c.tan_half = tan(0.5 * s->camera.fov * PI / 180.0);
+    c.width = s->width;
+    c.height = s->height;
+    c.aspect = (double)s->width / s->height;
+    return c;
+}
+
+/* The ray through image position (px, py), pixel (0, 0) top-left:
+     dir = forward + (2 px / W - 1) tan(fov/2) (W/H) right + (1 - 2 py / H) tan(fov/2) up' */
+static ray camera_ray(const camera_frame *c, double px, double py)
+{
+    ray r;
+    double sx = (2 * px / c->width - 1) * c->tan_half * c->aspect;
+    double sy = (1 - 2 * py / c->height) * c->tan_half;
+    r.origin = c->eye;
+    r.dir = normalize(add(c->forward, add(scale(c->right, sx), scale(c->up, sy))));
+    return r;
+}
+
+/* ======================================================================
    >>render  The parallel render loop: each thread owns a
    render_context, rows are handed out one at a time.
    ====================================================================== */
@@ -2393,6 +2396,7 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
         layer[4] = add(layer[4], t.T_camera);
         layer[5] = add(layer[5], t.tau);
         steps += t.steps;
+        ctx->stats.camera_steps += (uint64_t)t.steps;  /* a march's steps, a path's tentative collisions */
     }
     for (k = 0; aov && k < 6; k++) {
         aov[3 * k] = (float)(layer[k].x / spp);

@@ -747,7 +747,7 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
                            "box min 0 -1 -1 max 2 1 1 medium m\n");
     const int N = 20000;
     double sum = 0, sum2 = 0, mean, se;
-    uint64_t steps_before = tc.stats.camera_steps;
+    double steps = 0;
     int k;
     (void)state;
     for (k = 0; k < N; k++) {
@@ -756,11 +756,12 @@ static void russian_roulette_should_keep_the_camera_march_unbiased(void **state)
         double L = march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T).x;
         sum += L;
         sum2 += L * L;
+        steps += T.steps;
     }
     mean = sum / N;
     se = sqrt((sum2 / N - mean * mean) / (N - 1));
     assert_near(mean, 5 / 20.0 * (1 - exp(-40)), 5 * se + 1e-12);
-    assert_true((double)(tc.stats.camera_steps - steps_before) / N < 10);  /* of 40 */
+    assert_true(steps / N < 10);  /* of 40 */
     vr_scene_free(s);
 }
 
