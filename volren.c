@@ -319,7 +319,7 @@ typedef struct {
     rng                   *rnd;     /* the pixel's random numbers (>>rng) */
     double                 weight;  /* what light found from here on counts for in the pixel, in
                                        (0, 1], for the roulette (>>roulette); 0: no roulette */
-    double                 tau_free, tau_free_weight;  /* the roulette's, for that weight */
+    double                 tau_free;  /* the roulette's, for that weight */
     const struct vr_cache *cache;   /* the render's light cache (>>cache), or NULL */
     struct noise_memos    *memo;    /* the fast noise's memo (>>lanes), or NULL */
     vr_stats               stats;   /* what this thread did, summed by vr_render */
@@ -661,7 +661,7 @@ typedef struct {
     vr_vec3          L;        /* the light it brings to x */
 } light_loop;
 
-static int next_light(light_loop *l)
+static inline int next_light(light_loop *l)
 {
     const vr_scene *s = l->ctx->scene;
     while (l->next < s->n_lights) {
@@ -931,6 +931,15 @@ static int survives_roulette(vr_vec3 *T, const roulette *rr)
     return 1;
 }
 
+/* The weight of the light found from here on (the render context's): 1
+   for a camera ray, 0 for no roulette. Its tau_free is computed when a
+   shadow march first needs it. */
+static void roulette_weight(render_context *ctx, double weight)
+{
+    ctx->weight = weight;
+    ctx->tau_free = -INFINITY;
+}
+
 /* The camera march's hook (march_camera_ray): the roulette on the camera
    ray's T after a step, whose light counts fully (T_camera = 1); a march
    that stops has T = 0. The T that survives weighs the light found from
@@ -943,7 +952,7 @@ static int step_survives(render_context *ctx, vr_vec3 *T)
         *T = v3s(0);
         return 0;
     }
-    ctx->weight = max3(*T);
+    roulette_weight(ctx, max3(*T));
     return 1;
 }
 
@@ -954,12 +963,11 @@ static int step_survives(render_context *ctx, vr_vec3 *T)
 static int tau_survives(render_context *ctx, vr_vec3 *tau)
 {
     double least = min3(*tau), q;
-    if (ctx->weight == 0) return 1;
-    if (ctx->tau_free_weight != ctx->weight) {
-        ctx->tau_free = log(ctx->weight / RR_THRESHOLD);
-        ctx->tau_free_weight = ctx->weight;
-    }
     if (least <= ctx->tau_free) return 1;
+    if (ctx->tau_free == -INFINITY) {  /* a new weight */
+        ctx->tau_free = ctx->weight > 0 ? log(ctx->weight / RR_THRESHOLD) : INFINITY;
+        if (least <= ctx->tau_free) return 1;
+    }
     q = exp(ctx->tau_free - least);  /* T_camera exp(-least) / RR_THRESHOLD */
     if (rng_uniform(ctx->rnd) >= q) {
         *tau = v3s(INFINITY);
@@ -1622,6 +1630,7 @@ static render_context context_of(const vr_scene *s, const struct vr_cache *cache
     ctx.scene = s;
     ctx.cache = cache;
     ctx.memo = memo;
+    roulette_weight(&ctx, 0);  /* a render's pixels set their own */
     return ctx;
 }
 
@@ -2202,7 +2211,7 @@ static vr_vec3 path_terms(render_context *ctx, ray r, ray_terms *t)
         if (depth == s->integrator.max_depth) break;  /* no more scattering events */
         depth++;
         ctx->stats.path_vertices++;
-        ctx->weight = min2(1, max3(beta));  /* what a shadow ray's light counts for, for its roulette */
+        roulette_weight(ctx, min2(1, max3(beta)));  /* what a shadow ray's light counts for */
         if (end == FLIGHT_SCATTERS) {
             if (!after_first) after_first = &t->scattering;
             x = ray_at(r, t_hit);
@@ -2387,7 +2396,7 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
         ctx->rnd = &rnd;
-        ctx->weight = 1;  /* a camera ray's light counts fully */
+        roulette_weight(ctx, 1);  /* a camera ray's light counts fully */
         sum = add(sum, radiance_of(ctx, camera_ray(c, x + u, y + v), &t));
         layer[0] = add(layer[0], t.surface);
         layer[1] = add(layer[1], t.background);

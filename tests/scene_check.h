@@ -8,7 +8,7 @@ static vr_vec3 radiance(const vr_scene *s, ray r, rng *rnd)
     ray_terms t;
     render_context ctx = context_of(s, NULL, NULL);
     ctx.rnd = rnd;
-    ctx.weight = 1;  /* as a render's camera ray */
+    roulette_weight(&ctx, 1);  /* as a render's camera ray */
     return s->integrator.path ? path_terms(&ctx, r, &t) : radiance_terms(&ctx, r, &t);
 }
 

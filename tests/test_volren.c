@@ -58,7 +58,7 @@ static render_context tc;
 static render_context *ctx(const vr_scene *s)
 {
     if (tc.scene != s) tc = context_of(s, NULL, NULL);
-    tc.weight = 0;  /* no roulette: the lecture's plain marches */
+    roulette_weight(&tc, 0);  /* no roulette: the lecture's plain marches */
     return &tc;
 }
 
@@ -68,7 +68,7 @@ static render_context *ctx_rr(const vr_scene *s, rng *rnd, double weight)
 {
     render_context *c = ctx(s);
     c->rnd = rnd;
-    c->weight = weight;
+    roulette_weight(c, weight);
     return c;
 }
 
@@ -3060,14 +3060,14 @@ static vr_vec3 path_with_uniform_directions(render_context *c, ray r, rng *rnd)
         if (depth == s->integrator.max_depth) break;
         if (end == FLIGHT_SCATTERS) {
             x = ray_at(r, t_hit);
-            c->weight = 1;
+            roulette_weight(c, 1);
             L = add(L, mul(beta, light_at_medium(c, x, w_camera, g)));
             r.dir = direction_around(scale(w_camera, -1), cos_theta, phi);
             beta = scale(beta, 4 * PI * hg_eval(g, w_camera, r.dir));
         } else {
             vr_vec3 albedo = s->materials[s->objects[h.object].material].albedo;
             x = h.point;
-            c->weight = 1;
+            roulette_weight(c, 1);
             L = add(L, mul(beta, shade_surface(c, &h)));
             r.dir = direction_around(h.normal, fabs(cos_theta), phi);
             beta = mul(beta, scale(albedo, 2 * fabs(cos_theta)));
