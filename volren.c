@@ -661,7 +661,7 @@ typedef struct {
     vr_vec3          L;        /* the light it brings to x */
 } light_loop;
 
-static inline int next_light(light_loop *l)
+static int next_light(light_loop *l)
 {
     const vr_scene *s = l->ctx->scene;
     while (l->next < s->n_lights) {
