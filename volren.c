@@ -14,8 +14,9 @@
      >>march       the spans and steps of a ray, optical depth, shadow rays, the lights
      >>integrator  the simple volume integrator of one camera ray
    Part II, beyond the lecture: each optional, each tested against what it
-   stands in for, each reaching Part I through its hook, called at one
-   place, with its state in the render context:
+   stands in for, each reaching Part I through a hook that Part I calls at
+   one place (the path tracer: Part III's render loop), with its state in
+   the render context:
                                                      hook            called in
      >>plume       the plume, a density of fBm       plume_profile   density_at
      >>roulette    Russian roulette for the marches  step_survives   march_camera_ray
@@ -26,8 +27,8 @@
                    rays without a step
      >>noise       the gradient noise and fBm that   fbm             (a library)
                    >>density's densities call
-     >>lanes       the fast noise: the same fBm,     fbm_of          density_at (and
-                   four octaves at once                              plume_profile)
+     >>lanes       the fast noise: the same fBm,     fbm_of          density_at
+                   four octaves at once
      >>cache       the light cache: the media's      cached_light    next_light
                    optical depth on a grid
      >>path        the path tracer: multiple         path_terms      render_pixel (Part III)
@@ -319,7 +320,7 @@ typedef struct {
     rng                   *rnd;     /* the pixel's random numbers (>>rng) */
     double                 weight;  /* what light found from here on counts for in the pixel, in
                                        (0, 1], for the roulette (>>roulette); 0: no roulette */
-    double                 tau_free;  /* the roulette's, for that weight */
+    double                 tau_free;  /* the roulette's, for that weight (roulette_weight) */
     const struct vr_cache *cache;   /* the render's light cache (>>cache), or NULL */
     struct noise_memos    *memo;    /* the fast noise's memo (>>lanes), or NULL */
     vr_stats               stats;   /* what this thread did, summed by vr_render */
