@@ -669,7 +669,7 @@ static int next_light(light_loop *l)
         int i = l->next++;
         vr_vec3 to_light = sub(s->lights[i].position, l->x), T;
         double dist = length(to_light), cos_theta = 1, r;
-        if (dist == 0) continue;
+        if (dist == 0) continue;  /* no direction to a light exactly here */
         l->w_light = scale(to_light, 1.0 / dist);
         if (l->normal) {
             /* SOLUTION BEGIN integrator */
@@ -683,7 +683,7 @@ static int next_light(light_loop *l)
         r = max2(dist, LIGHT_MIN_DISTANCE);
         l->L = mul(scale(s->lights[i].intensity, cos_theta / (r * r)), T);
         /* SOLUTION END */
-        if (l->L.x != 0 || l->L.y != 0 || l->L.z != 0) return 1;
+        if (l->L.x != 0 || l->L.y != 0 || l->L.z != 0) return 1;  /* its light arrives */
     }
     return 0;
 }
