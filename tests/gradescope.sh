@@ -79,7 +79,7 @@ static void hidden_slab_should_match_beer_lambert(void **state)
     vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\nmedium m sigma_a 0.75 0.75 0.75 sigma_s 0 0 0\n"
                            "box min 0 -1 -1 max 2 1 1 medium m\n");
     (void)state;
-    assert_near(exp(-optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 10, 0.1, 0.5, NULL).x), exp(-1.5), 1e-9);
+    assert_near(exp(-optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 10, 0.1, 0.5).x), exp(-1.5), 1e-9);
     vr_scene_free(s);
 }
 #define HIDDEN_TESTS cmocka_unit_test(hidden_slab_should_match_beer_lambert),
