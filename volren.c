@@ -2081,20 +2081,6 @@ static vr_vec3 light_at_medium(render_context *ctx, vr_vec3 x, vr_vec3 w_camera,
     return sum;
 }
 
-/* The least rate of a flight's tentative collisions in a span that emits:
-   emission is counted at them, so a span that emits but hardly attenuates
-   would show few, each one bright; where its media are, the rate is at
-   least PATH_EMISSION_COLLISIONS along the span. Any rate >= sigma_t is a
-   majorant; the extra collisions are null. */
-#define PATH_EMISSION_COLLISIONS 4
-static double flight_least_rate(void *est, const march *m)
-{
-    int k, emits = 0;
-    (void)est;
-    for (k = 0; k < m->n; k++) emits |= max3(m->medium[k]->emission) > 0;
-    return emits ? PATH_EMISSION_COLLISIONS / (m->end - m->a) : 0;
-}
-
 /* A free flight's state, for track() (>>majorant). */
 typedef struct {
     render_context *ctx;
@@ -2106,12 +2092,55 @@ typedef struct {
     double          t_hit;              /* its ray parameter */
     double          g;                  /* the scattering medium's g, where it scattered */
     double          d[VR_MAX_OBJECTS];  /* each of the span's media's density at a collision */
+    vr_vec3         e_span;             /* the emission of the constant span flown through, per scene unit (else 0) */
+    double          t_from, t_end;      /* ray parameters: where its track since the last collision starts, its end */
 } flight;
+
+/* The emission of a constant span along the flight's track from t_from
+   to t, times beta (the track-length estimator: see flight_least_rate). */
+static void flight_track_emission(flight *f, double t)
+{
+    *f->L_e = add(*f->L_e, mul(*f->beta, scale(f->e_span, t - f->t_from)));
+    f->t_from = t;
+}
+
+/* The least rate of a flight's tentative collisions in a span, which
+   track() asks for as the flight enters it, before its collisions.
+   A span of constant media counts its emission along the flight's track
+   (flight_track_emission, at each collision and where the span or the
+   flight ends): beta is constant between collisions and e is constant, so
+   the integral of beta(t) e over the track is exact, and since the
+   flight reaches t with E[beta(t)] = T(0, t) in every channel (what makes
+   delta and spectral tracking unbiased), its expectation is
+   integral T(0, t) e dt, as the collision estimator's; it needs no
+   collisions of its own. Elsewhere emission is counted at the tentative
+   collisions (flight_collide), so a span that emits but hardly attenuates
+   would show few, each one bright; where its media are, the rate is at
+   least PATH_EMISSION_COLLISIONS along the span. Any rate >= sigma_t is a
+   majorant; the extra collisions are null. */
+#define PATH_EMISSION_COLLISIONS 4
+static double flight_least_rate(void *est, const march *m)
+{
+    flight *f = est;
+    int k, emits = 0;
+    flight_track_emission(f, f->t_end);  /* the rest of the constant span before, if any */
+    f->e_span = v3s(0);
+    for (k = 0; k < m->n; k++) emits |= max3(m->medium[k]->emission) > 0;
+    if (emits && m->homogeneous) {
+        extinction_at(m, ray_at(m->r, m->a), f->d);
+        f->e_span = emission_at(m, f->d);
+        f->t_from = m->a;
+        f->t_end = m->end;
+        return 0;
+    }
+    return emits ? PATH_EMISSION_COLLISIONS / (m->end - m->a) : 0;
+}
 
 /* A tentative collision of a free flight under sigma_bar: the emission
    e(x) / sigma_bar, times beta, counted whatever the collision turns out
-   to be (in expectation integral T(0, t) e(t) dt along the flight), then
-   delta tracking's decision; a null collision goes on (returns 1). */
+   to be (in expectation integral T(0, t) e(t) dt along the flight), or in
+   a constant span its track up to here (flight_least_rate), then delta
+   tracking's decision; a null collision goes on (returns 1). */
 static int flight_collide(void *est, const march *m, double t, const majorant *maj)
 {
     flight *f = est;
@@ -2119,7 +2148,10 @@ static int flight_collide(void *est, const march *m, double t, const majorant *m
     check_majorant(f->ctx, m, f->d, maj);
     f->ctx->stats.flight_collisions++;
     (*f->collisions)++;
-    *f->L_e = add(*f->L_e, mul(*f->beta, scale(emission_at(m, f->d), 1 / maj->sigma_bar)));
+    if (m->homogeneous)
+        flight_track_emission(f, t);
+    else
+        *f->L_e = add(*f->L_e, mul(*f->beta, scale(emission_at(m, f->d), 1 / maj->sigma_bar)));
     f->event = collision_event(m, f->d, sigma_t, maj->sigma_bar, f->beta, rng_uniform(f->rnd));
     if (f->event == COLLISION_NULL) {
         f->ctx->stats.null_collisions++;
@@ -2150,11 +2182,16 @@ static int free_flight(render_context *ctx, ray r, double t_max, vr_vec3 *beta, 
     f.collisions = collisions;
     f.event = COLLISION_NULL;
     f.t_hit = f.g = 0;
+    f.e_span = v3s(0);
+    f.t_from = f.t_end = 0;
     tr.collide = flight_collide;
     tr.whole = NULL;
     tr.least_rate = flight_least_rate;
     tr.est = &f;
-    if (track(ctx, r, 0, t_max, rnd, &tr)) return FLIGHT_LEAVES;
+    if (track(ctx, r, 0, t_max, rnd, &tr)) {
+        flight_track_emission(&f, f.t_end);  /* the rest of the last constant span */
+        return FLIGHT_LEAVES;
+    }
     *t_hit = f.t_hit;
     if (f.event == COLLISION_ABSORBED) return FLIGHT_ABSORBED;
     *g = f.g;

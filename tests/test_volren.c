@@ -3430,6 +3430,52 @@ static void path_chromatic_media_should_be_unbiased_per_channel(void **state)
     vr_scene_free(s);
 }
 
+/* Emission in spans of constant media is counted along the flight's
+   track, exactly between collisions (flight_track_emission), elsewhere
+   at the tentative collisions. Along one ray, three media that emit,
+   absorb and scatter, each channel its own, overlap so that the ray
+   crosses five spans: constant A, A with constant B, B alone, B with a
+   puff C, C alone; so the track's emission is handed on from a constant
+   span to a constant one, to a varying one and back, and ends where the
+   ray leaves. At max_depth 1, without lights or background, the path
+   tracer's mean is the emission seen straight on: the march's at a fine
+   step (a track cut short at a span's end, or counted twice, or with the
+   throughput after a collision's decision, is off). And a medium that
+   emits but neither absorbs nor scatters gives every path exactly e L. */
+static void path_emission_should_be_counted_along_the_track_in_constant_spans(void **state)
+{
+    vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\n"
+                           "march step 0.0005 jitter off\nintegrator path max_depth 1\n"
+                           "medium a sigma_a 0.2 0.6 1.2 sigma_s 0.8 0.3 0.1 emission 0.5 0.2 0.3\n"
+                           "medium b sigma_a 0.4 0.1 0.3 sigma_s 0.2 0.9 0.4 emission 0.1 0.6 0.2\n"
+                           "medium c sigma_a 1 0.5 0.2 sigma_s 0.5 1 2 emission 0.7 0.1 0.5 density puff\n"
+                           "box min -2 -1 -1 max 0 1 1 medium a\n"
+                           "box min -1 -1 -1 max 1.5 1 1 medium b\n"
+                           "sphere center 1.8 0 0 radius 0.8 medium c\n");
+    vr_scene *bare = scene_of("camera eye -5 0 0 target 0 0 0\nintegrator path\n"
+                              "medium m sigma_a 0 0 0 sigma_s 0 0 0 emission 0.3 0.2 0.1\n"
+                              "box min 0 -1 -1 max 2 1 1 medium m\n");
+    ray r = ray_of(-5, 0.1, 0.05, 1, 0, 0), r_bare = ray_of(-5, 0.1, 0.2, 1, 0, 0);
+    ray_terms t;
+    rng rnd = rng_for_pixel(29, 0);
+    estimate e;
+    int i;
+    (void)state;
+    march_camera_ray(ctx(s), r, 0, INFINITY, &rnd, &t);
+    assert_true(min3(t.emission) > 0.1 && max3(t.T_camera) < 0.5);  /* a reference with something in it */
+    e = path_estimate(s, r, 40000, 30);
+    assert_estimate_unbiased(&e, t.emission, "five spans, constant and not, max_depth 1: the emission seen straight on");
+    for (i = 0; i < 100; i++) {
+        vr_vec3 L = path_terms(ctx(bare), r_bare, &rnd, &t), expected = v3(0.6, 0.4, 0.2);
+        if (!(max3(vabs(sub(L, expected))) < 1e-12))
+            fail_msg("an emitting medium without attenuation: %g %g %g, expected exactly %g %g %g"
+                     " (is the track's emission lost where the flight leaves?)",
+                     L.x, L.y, L.z, expected.x, expected.y, expected.z);
+    }
+    vr_scene_free(s);
+    vr_scene_free(bare);
+}
+
 
 /* ----------------------------------------------------------------------
    >>majorant: the majorant grid and the walk through its cells
@@ -4006,6 +4052,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(delta_tracking_transmittance_should_be_unbiased),
         cmocka_unit_test(a_majorant_too_low_should_be_counted_and_ratio_tracking_stay_unbiased),
         cmocka_unit_test(path_emission_absorption_should_match_closed_form),
+        cmocka_unit_test(path_emission_should_be_counted_along_the_track_in_constant_spans),
         cmocka_unit_test(path_chromatic_media_should_be_unbiased_per_channel),
         cmocka_unit_test(majorant_grid_should_bound_every_cell),
         cmocka_unit_test(majorant_walk_should_bound_every_segment),
