@@ -2221,6 +2221,7 @@ static vr_vec3 light_at_surface(render_context *ctx, const hit *h, vr_vec3 albed
 /* One path from the camera along r (docs/theory.md, "12. Multiple
    scattering"): with beta the path throughput (1 at the camera),
      L = sum over flights of beta e(x) / sigma_bar at each tentative collision
+         (in constant spans, beta e along the track: flight_least_rate)
        + sum over scattering vertices of beta L_direct (next-event estimation)
        + beta background, where the path leaves the scene,
    for up to max_depth scattering vertices, medium or surface. max_depth
