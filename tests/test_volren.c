@@ -3432,12 +3432,12 @@ static void path_chromatic_media_should_be_unbiased_per_channel(void **state)
 
 /* Emission in spans of constant media is counted along the flight's
    track, exactly between collisions (flight_track_emission), elsewhere
-   at the tentative collisions. Along one ray, three media that emit,
-   absorb and scatter, each channel its own, overlap so that the ray
-   crosses five spans: constant A, A with constant B, B alone, B with a
-   puff C, C alone; so the track's emission is handed on from a constant
-   span to a constant one, to a varying one and back, and ends where the
-   ray leaves. At max_depth 1, without lights or background, the path
+   at the tentative collisions. Along one ray, three media that absorb and
+   scatter, each channel its own, and two of them emit, overlap so that the
+   ray crosses five spans: constant A, A with constant B, B alone (which
+   does not emit), B with a puff C, C alone; so the track's emission is
+   handed on from a constant span to a constant one, to one that emits
+   nothing, to a varying one and back, and ends where the ray leaves. At max_depth 1, without lights or background, the path
    tracer's mean is the emission seen straight on: the march's at a fine
    step (a track cut short at a span's end, or counted twice, or with the
    throughput after a collision's decision, is off). And a medium that
@@ -3447,7 +3447,7 @@ static void path_emission_should_be_counted_along_the_track_in_constant_spans(vo
     vr_scene *s = scene_of("camera eye -5 0 0 target 0 0 0\n"
                            "march step 0.0005 jitter off\nintegrator path max_depth 1\n"
                            "medium a sigma_a 0.2 0.6 1.2 sigma_s 0.8 0.3 0.1 emission 0.5 0.2 0.3\n"
-                           "medium b sigma_a 0.4 0.1 0.3 sigma_s 0.2 0.9 0.4 emission 0.1 0.6 0.2\n"
+                           "medium b sigma_a 0.4 0.1 0.3 sigma_s 0.2 0.9 0.4\n"
                            "medium c sigma_a 1 0.5 0.2 sigma_s 0.5 1 2 emission 0.7 0.1 0.5 density puff\n"
                            "box min -2 -1 -1 max 0 1 1 medium a\n"
                            "box min -1 -1 -1 max 1.5 1 1 medium b\n"
