@@ -2127,7 +2127,7 @@ static double flight_least_rate(void *est, const march *m)
     f->e_span = v3s(0);
     for (k = 0; k < m->n; k++) emits |= max3(m->medium[k]->emission) > 0;
     if (emits && m->homogeneous) {
-        extinction_at(m, ray_at(m->r, m->a), f->d);
+        for (k = 0; k < m->n; k++) f->d[k] = 1;  /* a constant density is 1 (density_at) */
         f->e_span = emission_at(m, f->d);
         f->t_from = m->a;
         f->t_end = m->end;
