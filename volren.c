@@ -1279,7 +1279,8 @@ static int walk_next(majorant_walk *walk)
 typedef struct {
     int    (*collide)(void *est, const march *m, double t, const majorant *maj);  /* 0: stop */
     int    (*whole)(void *est, const march *m);                                  /* 0: stop */
-    double (*least_rate)(void *est, const march *m);  /* the least rate in a span where a medium is, or NULL */
+    double (*least_rate)(void *est, const march *m);  /* the least rate in a span where a medium is, or NULL;
+                                                         asked once a span, at its first segment of a majorant above 0 */
     void   *est;
 } tracker;
 
