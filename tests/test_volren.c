@@ -2792,14 +2792,16 @@ static estimate path_estimate(const vr_scene *s, ray r, long n, uint64_t seed)
     return e;
 }
 
-/* A lit ball of fog over a floor, a stone ball between it and the light
-   (its shadow falls into the fog), a background of 0: all light comes from
-   the point light, so the path tracer's max_depth 1 is the march's
-   single scattering (and the floor's direct light) exactly. */
+/* A lit ball of fog over a floor, a stone ball between it and the first
+   light (its shadow falls into the fog), a second, bluer light on the other
+   side, a background of 0: all light comes from the point lights, so the
+   path tracer's max_depth 1 is the march's single scattering (and the
+   floor's direct light) exactly, with every light's share. */
 #define DEPTH_ONE_SCENE(density)                                                  \
     "image 12 9\ncamera eye 0 0.4 4 target 0 -0.2 0 fov 45\n"                      \
     "march step 0.01 transmittance ratio\n"                                       \
     "light point position 1.5 2.5 1 intensity 12 12 12\n"                          \
+    "light point position -2 1.5 2 intensity 3 4 6\n"                              \
     "material floor diffuse 0.6 0.6 0.6\nbox min -4 -1.6 -4 max 4 -1 4 material floor\n" \
     "sphere center 0.87 1.45 0.58 radius 0.3 material floor\n"                   \
     "medium m sigma_a 0.3 0.3 0.3 sigma_s 1.5 1.5 1.5 g 0.5 density " density "\n" \
