@@ -947,8 +947,9 @@ static void roulette_weight(render_context *ctx, double weight)
    the next step on. */
 static int step_survives(render_context *ctx, vr_vec3 *T)
 {
-    roulette rr = roulette_of(ctx->rnd, 1);
+    roulette rr;
     if (ctx->weight == 0) return 1;
+    rr = roulette_of(ctx->rnd, 1);
     if (!survives_roulette(T, &rr)) {
         *T = v3s(0);
         return 0;
@@ -1174,6 +1175,12 @@ typedef struct {
    collisions (>>path), so it needs some. */
 #define EMISSION_RATE 1.0
 
+/* The bound of d in the walk's current cell, at most the medium's own. */
+static double dda_bound(const dda *w)
+{
+    return min2(w->limit, w->cells[(w->cell[2] * MAJORANT_RES + w->cell[1]) * MAJORANT_RES + w->cell[0]]);
+}
+
 /* The walk of r through the grid of object o, holding medium med, from
    the ray's point at t on. */
 static void dda_begin(dda *w, const vr_object *o, const vr_medium *med, ray r, double t)
@@ -1195,7 +1202,7 @@ static void dda_begin(dda *w, const vr_object *o, const vr_medium *med, ray r, d
         w->t_width[a] = d != 0 ? width / fabs(d) : INFINITY;
         w->t_next[a] = d == 0 ? INFINITY : (lo + (c + (d > 0)) * width - axis(r.origin, a)) / d;
     }
-    w->bound = min2(w->limit, w->cells[(w->cell[2] * MAJORANT_RES + w->cell[1]) * MAJORANT_RES + w->cell[0]]);
+    w->bound = dda_bound(w);
 }
 
 /* Where the walk leaves its cell. */
@@ -1213,7 +1220,7 @@ static void dda_advance(dda *w)
     }
     w->cell[a] = c;
     w->t_next[a] += w->t_width[a];
-    w->bound = min2(w->limit, w->cells[(w->cell[2] * MAJORANT_RES + w->cell[1]) * MAJORANT_RES + w->cell[0]]);
+    w->bound = dda_bound(w);
 }
 
 /* The majorant of a stretch of a ray: the rate sigma_bar of the tentative
@@ -1398,8 +1405,9 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
    the path tracer, which needs it unbiased; else it is marched (returns 0). */
 static int shadow_tracked(render_context *ctx, ray r, double dist, vr_vec3 *T)
 {
-    roulette rr = roulette_of(ctx->rnd, ctx->weight);
+    roulette rr;
     if (!ctx->scene->march.ratio && !ctx->scene->integrator.path) return 0;
+    rr = roulette_of(ctx->rnd, ctx->weight);
     *T = ratio_tracking(ctx, r, 0, dist, &rr);
     return 1;
 }
@@ -1863,9 +1871,9 @@ static int cached_light(render_context *ctx, const vr_object *o, int light, vr_v
 {
     const vr_scene *s = ctx->scene;
     ray r;
+    if (!ctx->cache) return 0;
     r.origin = x;
     r.dir = w_light;
-    if (!ctx->cache) return 0;
     if (nearest_surface(s, r, hit_epsilon(x), dist, NULL)) *T = v3s(0);
     else *T = cache_transmittance(ctx, &ctx->cache->grid[(o - s->objects) * ctx->cache->n_lights + light], o, x,
                                   w_light, dist, ctx->rnd);
@@ -2432,10 +2440,10 @@ static vr_vec3 render_pixel(render_context *ctx, const camera_frame *c, int x, i
     double steps = 0;
     int i, k;
     for (k = 0; k < 6; k++) layer[k] = v3s(0);
+    ctx->rnd = &rnd;
     for (i = 0; i < spp; i++) {
         double u = rng_uniform(&rnd), v = rng_uniform(&rnd);
         ray_terms t;
-        ctx->rnd = &rnd;
         roulette_weight(ctx, 1);  /* a camera ray's light counts fully */
         sum = add(sum, radiance_of(ctx, camera_ray(c, x + u, y + v), &t));
         layer[0] = add(layer[0], t.surface);
@@ -4424,9 +4432,9 @@ static void print_stats(const vr_stats *stats, const vr_scene *scene, double sec
            "shadow_steps_per_sample %.2f lookups_per_sample %.2f lookups_per_second %.4g threads %d",
            seconds, n, stats->camera_steps / n, stats->shadow_rays / n, stats->shadow_steps / n,
            stats->density_lookups / n, stats->density_lookups / seconds, threads);
-    if (scene->integrator.path) printf(" path_length %.3f", stats->path_vertices / n);  /* scattering events per sample */
-    if (scene->integrator.path)  /* of the free flights' tentative collisions, the null ones (>>majorant) */
-        printf(" null_fraction %.3f", stats->flight_collisions ? (double)stats->null_collisions / stats->flight_collisions : 0);
+    if (scene->integrator.path)  /* scattering events per sample; of the flights' tentative collisions, the null ones */
+        printf(" path_length %.3f null_fraction %.3f", stats->path_vertices / n,
+               stats->flight_collisions ? (double)stats->null_collisions / stats->flight_collisions : 0);
     printf(" majorant_exceeded %llu", (unsigned long long)report_majorants(NULL, scene, stats));
     printf("\n");
 }
