@@ -4409,17 +4409,15 @@ static int report_render(vr_status st, const vr_error *err, const vr_scene *scen
         status = cli_fail(st, NULL, "interrupted; %s was not written", printable(args->out_path, q, sizeof q));
     } else if (st) {
         status = cli_report(st, err);
-    } else if (!args->quiet && args->runs) {
-        double samples = (double)scene->width * scene->height * spp * args->runs;
-        fprintf(stderr, "volren: wrote %s (the mean and sd of %d runs, seeds %llu to %llu, %dx%d, %d spp) in %.2f s, "
-                "%.2f M samples/s, %d thread%s\n", printable(args->out_path, q, sizeof q), args->runs,
-                (unsigned long long)opt->seed, (unsigned long long)(opt->seed + (uint64_t)(args->runs - 1)), scene->width,
-                scene->height, spp, seconds, samples / seconds / 1e6, threads, threads == 1 ? "" : "s");
     } else if (!args->quiet) {
-        double samples = (double)scene->width * scene->height * spp;
-        fprintf(stderr, "volren: wrote %s (%dx%d, %d spp) in %.2f s, %.2f M samples/s, %d thread%s\n",
-                printable(args->out_path, q, sizeof q), scene->width, scene->height, spp, seconds, samples / seconds / 1e6,
-                threads, threads == 1 ? "" : "s");
+        char runs[96] = "";  /* --runs: what the image holds */
+        double samples = (double)scene->width * scene->height * spp * (args->runs ? args->runs : 1);
+        if (args->runs)
+            snprintf(runs, sizeof runs, "the mean and sd of %d runs, seeds %llu to %llu, ", args->runs,
+                     (unsigned long long)opt->seed, (unsigned long long)(opt->seed + (uint64_t)(args->runs - 1)));
+        fprintf(stderr, "volren: wrote %s (%s%dx%d, %d spp) in %.2f s, %.2f M samples/s, %d thread%s\n",
+                printable(args->out_path, q, sizeof q), runs, scene->width, scene->height, spp, seconds,
+                samples / seconds / 1e6, threads, threads == 1 ? "" : "s");
     }
     return status;
 }

@@ -3775,7 +3775,11 @@ static void runs_should_write_the_mean_and_sd_of_the_renders(void **state)
         noisy += sd_expected > 0.01 * m;
     }
     assert_true(noisy > (int)(n / 10));  /* the test has noise to measure */
-    assert_int_equal(run_cli("-q", "--runs", "2", "-o", exr, scene, NULL), 0);  /* the fewest */
+    {  /* the fewest, and the line that says what the image holds */
+        char line[512];
+        assert_int_equal(run_cli_stderr(line, sizeof line, "--runs", "2", "--seed", "7", "-o", exr, scene, NULL), 0);
+        assert_non_null(strstr(line, "(the mean and sd of 2 runs, seeds 7 to 8, 12x9, 2 spp) in "));
+    }
     for (k = 0; k < RUNS_N; k++) free(rgb[k]);
     free(mean); free(sd);
     vr_scene_free(s);
