@@ -2564,7 +2564,12 @@ static void cli_should_exit_with_documented_codes(void **state)
     write_file(scene, tiny_scene);
     write_file(bad, "camera eye 0 0 5 target 0 0 0\nsphere radius 1\n");
     write_file(out, "old image");
-    assert_int_equal(run_cli("--help", NULL), 0);
+    {
+        char help[8192];
+        assert_int_equal(run_cli_stdout(help, sizeof help, "--help", NULL), 0);
+        assert_non_null(strstr(help, "\n  march step "));  /* both integrators, as a scene writes them */
+        assert_non_null(strstr(help, "\n  integrator path max_depth "));
+    }
     assert_int_equal(run_cli(NULL), 2);
     assert_int_equal(run_cli("--bogus", scene, NULL), 2);
     assert_int_equal(run_cli("--spp", "0", scene, NULL), 2);
