@@ -385,6 +385,30 @@ static void ratio_tracking_should_be_unbiased(void **state)
     vr_scene_free(s);
 }
 
+/* Ratio tracking takes a span of constant media whole: exp(-sigma_t L),
+   exactly and without a random number, times the T of the spans before it.
+   Two constant boxes, a gap between them: T is the product of theirs. Its
+   roulette in such spans stays unbiased (T_camera 0.1 plays once T < 0.1
+   in the second box): a stopped shadow ray counts 0, the others T / q. */
+static void ratio_tracking_should_multiply_constant_spans(void **state)
+{
+    vr_scene *s = scene_of("camera eye 0 0 5 target 0 0 0\n"
+                           "medium a sigma_a 1 1 1 sigma_s 1 1 1\nmedium b sigma_a 0.5 1 2 sigma_s 0.5 0.5 0.5\n"
+                           "box min -2 -1 -1 max -1 1 1 medium a\nbox min 0.5 -1 -1 max 1.5 1 1 medium b\n");
+    ray r = ray_of(-3, 0, 0, 1, 0, 0);
+    vr_vec3 exact = exp_neg(v3(2 + 1, 2 + 1.5, 2 + 2.5)), T, mean, se;
+    rng rnd = rng_for_pixel(5, 0);
+    roulette none = roulette_of(&rnd, 0);
+    (void)state;
+    T = ratio_tracking(ctx(s), r, 0, 5, &none);
+    assert_rgb_near(T, exact, 1e-14);
+    ratio_mean(s, r, 5, 20000, 24, 0.1, &mean, &se);
+    assert_true(se.x > 0);  /* the roulette played */
+    assert_near(mean.x, exact.x, 4.5 * se.x);
+    assert_near(mean.z, exact.z, 4.5 * se.z);
+    vr_scene_free(s);
+}
+
 /* ----------------------------------------------------------------------
    >>integrator: emission, in-scattering, surfaces
    ---------------------------------------------------------------------- */
@@ -3273,6 +3297,9 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
             long collisions = 0;
             t[n] = INFINITY;
             free_flight(ctx(s), ray_of(0, 0, 0, 1, 0.2, 0.1), INFINITY, &beta, &L_e, &rnd, &t[n], &g, &collisions);
+            if (i == 0 && collisions > 1)  /* a constant density's bound is 1: sigma_bar = sigma_t, none is null */
+                fail_msg("constant: a flight with %ld tentative collisions; is the constant density's bound "
+                         "(density_bound) above 1?", collisions);
         }
         qsort(t, FLIGHTS, sizeof t[0], compare_doubles);
         for (n = 0; n < FLIGHTS; n++) {
@@ -3281,6 +3308,9 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
         }
         if (!(D < 1.95 / sqrt(FLIGHTS)))
             fail_msg("%s: Kolmogorov-Smirnov distance %.4f >= %.4f", density[i], D, 1.95 / sqrt(FLIGHTS));
+        if (i == 0 && tc.stats.majorant_exceeded[0] != 0)  /* d = 1 is its bound, not above it */
+            fail_msg("constant: %llu densities counted above their bound (check_majorant)",
+                     (unsigned long long)tc.stats.majorant_exceeded[0]);
         vr_scene_free(s);
     }
 }
@@ -3513,27 +3543,49 @@ static const char *const majorant_media[] = {
     "density puff\nbox min -1 -0.5 -2 max 1.5 0.5 1 medium m\n",
     "density noise scale 1.7 octaves 5 seed 3 amplitude 2.5 fade on\nbox min -1.8 -0.9 -1.2 max 1.8 0.9 1.2 medium m\n",
     "density noise scale 2 octaves 4 seed 7 amplitude 1 fade on\nsphere center 0 0 0 radius 1 medium m\n",
+    "density noise scale 1.3 octaves 3 seed 5 amplitude 6 fade on\nsphere center 0 0.3 0 radius 1.2 medium m\n",
     "density plume scale 2 octaves 4 seed 1 amplitude 1.5\nbox min -1 0 -1 max 1 3 1 medium m\n",
     "density grid scenes/grids/cloud.vol\nbox min -1.8 -0.9 -1.2 max 1.8 0.9 1.2 medium m\n",
     "density grid scenes/grids/plume.vol scale 2\nsphere center 0 1 0 radius 1.5 medium m\n",
 };
 
+/* A grid of sparse random voxels (95% of them 0), of sizes odd and unlike the
+   majorant grid's along each axis, so that neighbouring cells' bounds
+   differ and the voxels a cell's lookups mix straddle its faces unevenly
+   (fewer voxels than cells along y); with RANDOM_GRID_MEDIUM below. */
+enum { RANDOM_NX = 23, RANDOM_NY = 7, RANDOM_NZ = 41 };
+static void write_random_grid(const char *path, float *values)
+{
+    static const int32_t size[3] = {RANDOM_NX, RANDOM_NY, RANDOM_NZ};
+    rng rnd = rng_for_pixel(77, 0);
+    size_t i, n = (size_t)RANDOM_NX * RANDOM_NY * RANDOM_NZ;
+    for (i = 0; i < n; i++) values[i] = rng_uniform(&rnd) < 0.95 ? 0 : (float)rng_uniform(&rnd);
+    write_grid_file(path, "VOL", 3, 1, size, 1, values, n);
+}
+#define RANDOM_GRID_MEDIUM "density grid %s scale 1.5\nbox min -1.3 -0.2 -0.7 max 0.9 1.1 2.3 medium m\n"
+
 /* check(s, its medium object, a random stream, the medium's text) for each
-   of majorant_media. */
+   of majorant_media, and for the random grid. */
 static void for_each_majorant_medium(void (*check)(vr_scene *, const vr_object *, rng *, const char *), uint64_t seed)
 {
+    static float values[RANDOM_NX * RANDOM_NY * RANDOM_NZ];
+    char path[128], random_medium[256];
     size_t i;
-    for (i = 0; i < COUNT(majorant_media); i++) {
+    snprintf(path, sizeof path, "%s/random.vol", tmpdir);
+    write_random_grid(path, values);
+    snprintf(random_medium, sizeof random_medium, RANDOM_GRID_MEDIUM, path);
+    for (i = 0; i <= COUNT(majorant_media); i++) {
+        const char *medium = i < COUNT(majorant_media) ? majorant_media[i] : random_medium;
         char text[512];
         vr_scene *s;
         rng rnd = rng_for_pixel(seed, i);
-        snprintf(text, sizeof text, "camera eye 0 0 6 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 2 2 2 %s",
-                 majorant_media[i]);
+        snprintf(text, sizeof text, "camera eye 0 0 6 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 2 2 2 %s", medium);
         s = scene_of(text);
         assert_non_null(s->objects[0].majorant);
-        check(s, &s->objects[0], &rnd, majorant_media[i]);
+        check(s, &s->objects[0], &rnd, medium);
         vr_scene_free(s);
     }
+    unlink(path);
 }
 
 /* A point of the object's box at fractions u of it along each axis. */
@@ -3571,6 +3623,95 @@ static void majorant_grid_should_bound_every_cell(void **state)
 {
     (void)state;
     for_each_majorant_medium(cells_should_bound, 7);
+}
+
+/* The puff's cell bound is its value at the cell's point nearest the
+   centre, which the cell reaches: 9^3 points of the cell, its faces
+   included, come within 0.03 of it (their spacing moves the puff by at most
+   0.02 here). A looser bound would hold too, but cost null collisions. */
+static void puff_cells_should_be_tight(vr_scene *s, const vr_object *o, rng *rnd, const char *what)
+{
+    int cell, i, j, k;
+    (void)rnd;
+    if (s->media[0].density.kind != VR_DENSITY_PUFF) return;
+    for (cell = 0; cell < MAJORANT_CELLS; cell++) {
+        int x = cell % MAJORANT_RES, y = cell / MAJORANT_RES % MAJORANT_RES, z = cell / (MAJORANT_RES * MAJORANT_RES);
+        double most = 0;
+        for (k = 0; k <= 8; k++)
+            for (j = 0; j <= 8; j++)
+                for (i = 0; i <= 8; i++)
+                    most = fmax(most, density_at(NULL, &s->media[0], o,
+                                                 box_point(o, (x + i / 8.0) / MAJORANT_RES, (y + j / 8.0) / MAJORANT_RES,
+                                                           (z + k / 8.0) / MAJORANT_RES)));
+        if (!(o->majorant[cell] - most <= 0.03))
+            fail_msg("%s: cell (%d, %d, %d) has the bound %.4g, its densities reach %.4g: is puff_bound() "
+                     "taking another point than the cell's nearest to the centre?", what, x, y, z, o->majorant[cell], most);
+    }
+}
+
+/* Along one axis of a grid of n voxels, the voxels that grid_lookup mixes
+   for some point u in [lo, hi] of the unit interval, found by trying 4097
+   points of it: at g = u n - 1/2, clamped to [0, n - 1], the pair i0 =
+   min(floor(g), n - 2) and i0 + 1 (the one voxel where n = 1). */
+static void voxels_mixed(double lo, double hi, int n, int *first, int *last)
+{
+    int p;
+    *first = n;
+    *last = -1;
+    for (p = 0; p <= 4096; p++) {
+        double g = fmin(fmax((lo + (hi - lo) * p / 4096) * n - 0.5, 0), n - 1);
+        int i0 = n == 1 ? 0 : (int)fmin(floor(g), n - 2);
+        if (i0 < *first) *first = i0;
+        if (i0 + (n > 1) > *last) *last = i0 + (n > 1);
+    }
+}
+
+/* A voxel grid's cell bounds are exact: each is the largest voxel that a
+   lookup somewhere in the cell (and its MAJORANT_OVERLAP) mixes, times the
+   grid's scale (1.5), raised by MAJORANT_MARGIN and rounded up to a float. A
+   bound that leaves out a voxel is too low at some point, one that takes a
+   voxel more costs null collisions for nothing; the random grid, whose
+   cells each see other voxels, tells the two from the right one. */
+static void grid_cells_should_bound_exactly_their_voxels(void **state)
+{
+    static float values[RANDOM_NX * RANDOM_NY * RANDOM_NZ];
+    static const int n[3] = {RANDOM_NX, RANDOM_NY, RANDOM_NZ};
+    char path[128], text[512];
+    int first[3][MAJORANT_RES], last[3][MAJORANT_RES], a, c, cell;
+    vr_scene *s;
+    (void)state;
+    snprintf(path, sizeof path, "%s/random.vol", tmpdir);
+    write_random_grid(path, values);
+    snprintf(text, sizeof text, "camera eye 0 0 6 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 2 2 2 " RANDOM_GRID_MEDIUM, path);
+    s = scene_of(text);
+    for (a = 0; a < 3; a++)
+        for (c = 0; c < MAJORANT_RES; c++)
+            voxels_mixed((c - MAJORANT_OVERLAP) / MAJORANT_RES, (c + 1 + MAJORANT_OVERLAP) / MAJORANT_RES, n[a],
+                         &first[a][c], &last[a][c]);
+    for (cell = 0; cell < MAJORANT_CELLS; cell++) {
+        int at[3], i, j, k;
+        float most = 0;
+        double expected;
+        at[0] = cell % MAJORANT_RES, at[1] = cell / MAJORANT_RES % MAJORANT_RES, at[2] = cell / (MAJORANT_RES * MAJORANT_RES);
+        for (k = first[2][at[2]]; k <= last[2][at[2]]; k++)
+            for (j = first[1][at[1]]; j <= last[1][at[1]]; j++)
+                for (i = first[0][at[0]]; i <= last[0][at[0]]; i++) most = fmaxf(most, values[(k * RANDOM_NY + j) * RANDOM_NX + i]);
+        expected = 1.5 * most * (1 + MAJORANT_MARGIN);
+        if (!(fabs(s->objects[0].majorant[cell] - expected) <= 2e-7 * expected))
+            fail_msg("cell (%d, %d, %d) of a %dx%dx%d grid: bound %.9g, its voxels' largest %.9g (x %d..%d, y %d..%d, "
+                     "z %d..%d): does grid_bound() take the voxels on either side of each coordinate, clamped as "
+                     "grid_lookup() clamps?", at[0], at[1], at[2], n[0], n[1], n[2], s->objects[0].majorant[cell],
+                     expected, first[0][at[0]], last[0][at[0]], first[1][at[1]], last[1][at[1]], first[2][at[2]],
+                     last[2][at[2]]);
+    }
+    vr_scene_free(s);
+    unlink(path);
+}
+
+static void puff_cells_should_be_as_tight_as_their_densities(void **state)
+{
+    (void)state;
+    for_each_majorant_medium(puff_cells_should_be_tight, 0);
 }
 
 /* The walk finds each point's cell: along random rays through the box, at
@@ -4004,6 +4145,7 @@ int main(int argc, char **argv)
         cmocka_unit_test(quadrature_transmittance_bias_should_shrink_with_the_step),
         cmocka_unit_test(camera_transmittance_should_use_each_steps_length),
         cmocka_unit_test(ratio_tracking_should_be_unbiased),
+        cmocka_unit_test(ratio_tracking_should_multiply_constant_spans),
         cmocka_unit_test(emission_absorption_should_match_closed_form),
         cmocka_unit_test(camera_inside_an_emitting_medium_should_see_its_closed_form),
         cmocka_unit_test(emission_should_follow_the_density_of_overlapping_media),
@@ -4084,6 +4226,8 @@ int main(int argc, char **argv)
         cmocka_unit_test(path_emission_should_be_counted_along_the_track_in_constant_spans),
         cmocka_unit_test(path_chromatic_media_should_be_unbiased_per_channel),
         cmocka_unit_test(majorant_grid_should_bound_every_cell),
+        cmocka_unit_test(grid_cells_should_bound_exactly_their_voxels),
+        cmocka_unit_test(puff_cells_should_be_as_tight_as_their_densities),
         cmocka_unit_test(majorant_walk_should_bound_every_segment),
         cmocka_unit_test(majorant_grid_should_leave_path_images_unchanged_in_distribution),
         cmocka_unit_test(majorant_grid_should_cut_the_null_collisions),
