@@ -23,18 +23,22 @@
 # tracer's own code, the >>path section of volren.c outside the two bonus
 # regions (its flights, next-event estimation, direction sampling, the loop
 # of path_terms), less comments and function heads, each mutant judged by
-# the path tests (path_tests below), the fastest first.
+# the path tests (path_tests below), the fastest first. The region
+# "majorant" is the same for the >>majorant and >>ratio sections (the
+# majorant grid and its walk, track(), the check of the bounds, ratio
+# tracking), judged by the tests of the majorant grid, of the two trackers
+# and of the path tracer (majorant_tests).
 #
 # At the full level an assignment's code is also the frame of the later
 # ones (assignment 1 writes the camera march that adds emission and
 # in-scattering), so there a mutant is judged by the tests of its
 # assignment and of every later one; --own judges it by its own alone.
 #
-# usage: tests/mutants.sh [--level guided|full] [--own] [--jobs N] [--sanitize] [ASSIGNMENT... | path]
+# usage: tests/mutants.sh [--level guided|full] [--own] [--jobs N] [--sanitize] [ASSIGNMENT... | path | majorant]
 #        (--sanitize: the suite built with ASan and UBSan, as make test
 #        builds it too, so that a memory error is caught even where the
 #        value it reads happens to be right)
-#        (all assignments and path by default; prints a table and the survivors,
+#        (all assignments, path and majorant by default; prints a table and the survivors,
 #        and keeps them in mutants.txt)
 set -euo pipefail
 lvl=guided jobs=2 names="" san="" own=""
@@ -51,7 +55,7 @@ list=tests/assignments.txt
 work=$(mktemp -d /tmp/volren-mutants-XXXXXX)
 trap 'rm -rf "$work"' EXIT
 tests/assignment.sh level "$lvl" volren.c "$work/volren.c"
-[ -n "${names// /}" ] || names="$(awk '!/^#/ && NF && !seen[$1]++ { print $1 }' "$list" | xargs) path"
+[ -n "${names// /}" ] || names="$(awk '!/^#/ && NF && !seen[$1]++ { print $1 }' "$list" | xargs) path majorant"
 
 # The tests that judge a mutant of the path region, the fastest first.
 path_tests="sampled_directions_should_agree_with_uniform_ones_weighted_by_f_over_pdf
@@ -64,6 +68,14 @@ path_tests="sampled_directions_should_agree_with_uniform_ones_weighted_by_f_over
   max_depth_should_count_medium_emission_as_an_interaction path_depth_one_should_equal_the_march_single_scattering
   path_furnace_should_converge_to_one hg_sampling_should_follow_its_pdf
   integrator_march_should_be_the_default_and_path_thread_independent"
+# And those of the majorant region: the trackers' own tests first.
+majorant_tests="majorant_grid_should_bound_every_cell majorant_walk_should_bound_every_segment
+  grid_cells_should_bound_exactly_their_voxels puff_cells_should_be_as_tight_as_their_densities
+  failed_allocations_should_return_nomem_with_a_message
+  ratio_tracking_should_be_unbiased ratio_tracking_should_multiply_constant_spans
+  russian_roulette_should_keep_shadow_transmittance_unbiased
+  majorant_grid_should_cut_the_null_collisions majorant_grid_should_leave_path_images_unchanged_in_distribution
+  $path_tests"
 
 # generate FILE NAMES: one mutant a line, "number<TAB>region<TAB>operator<TAB>the line mutated",
 # from the code lines of the regions NAMES (comments and braces skipped).
@@ -138,15 +150,17 @@ generate() {
       return state
     }
     { was_comment = in_comment; in_comment = comment_state($0, in_comment) }
-    />>path  The volumetric path tracer/ { path_part = 1 }
-    /Part III: the framework/ { path_part = 0 }
+    />>majorant  Majorants/ { own_part = "majorant" }
+    />>noise  The gradient noise/ { own_part = "" }
+    />>path  The volumetric path tracer/ { own_part = "path" }
+    /Part III: the framework/ { own_part = "" }
     /^[ \t]*\/\* SOLUTION BEGIN [a-z_]+/ { region = $4; inside = index(names, " " region " ") > 0; head = 1; solution = 1 }
     inside && head { if ($0 ~ /\*\/[ \t]*$/) head = 0; next }
     /^[ \t]*\/\* SOLUTION END \*\// { inside = 0; solution = 0; next }
-    # the path region: the >>path section outside the regions of assignments,
-    # less its comments and the heads of its functions
-    !solution { region = "path"; inside = path_part && index(names, " path ") > 0 }
-    inside && region == "path" && (was_comment || $0 ~ /^(static|typedef|enum|#)/) { next }
+    # the path and majorant regions: their sections outside the regions of
+    # assignments, less comments and the heads of functions
+    !solution { region = own_part; inside = own_part != "" && index(names, " " own_part " ") > 0 }
+    inside && (region == "path" || region == "majorant") && (was_comment || $0 ~ /^(static|typedef|enum|#)/) { next }
     !inside { next }
     /^[ \t]*(\/\*|\*|$|[{}][ \t]*$)/ { next }  # comments, blank lines, lone braces
     /^[ \t]*#/ { next }
@@ -193,6 +207,7 @@ one() {
   else
     tests=$(awk -v a="$region" -v later="$later" '$1 == a { mine = 1 } ($1 == a || (later && mine && !/^#/ && NF)) && $3 !~ /^handin:/ { print $3 }' "$list")
     [ "$region" = path ] && tests=$path_tests
+    [ "$region" = majorant ] && tests=$majorant_tests
     for t in $tests; do
       if ! timeout 60 "$dir/tests/test_volren" "$t" >/dev/null 2>&1; then verdict="caught by $t"; break; fi
     done
@@ -202,7 +217,7 @@ one() {
 }
 export -f one
 later=$([ "$lvl" = full ] && [ -z "$own" ] && echo 1 || true)
-export work list san later path_tests
+export work list san later path_tests majorant_tests
 seq 1 "$total" | xargs -P "$jobs" -I{} bash -c 'one {}' > "$work/results.tsv"
 sort -t$'\t' -k1,1 -k2,2n "$work/results.tsv" > mutants.txt
 
