@@ -1276,19 +1276,20 @@ static int walk_next(majorant_walk *walk)
 }
 
 /* An estimator that walks a ray with track(): what it does at a tentative
-   collision, and with a span of constant media (NULL: track it too). */
+   collision, with a span of constant media (NULL: track it too), and as
+   the walk enters a span (NULL: nothing). */
 typedef struct {
     int    (*collide)(void *est, const march *m, double t, const majorant *maj);  /* 0: stop */
     int    (*whole)(void *est, const march *m);                                  /* 0: stop */
-    double (*least_rate)(void *est, const march *m);  /* the least rate in a span where a medium is, or NULL;
-                                                         asked once a span, at its first segment of a majorant above 0 */
+    double (*enter_span)(void *est, const march *m);  /* called at a span's first segment of a majorant above 0,
+                                                         before its collisions; returns the least rate there */
     void   *est;
 } tracker;
 
 /* The tentative collisions along r from t_min to t_max (pbrt-v4's
    SampleT_maj): the events of a Poisson process whose rate is, in each
-   segment of the walk, its majorant (at least least_rate where it is not
-   0). An exponential optical
+   segment of the walk, its majorant (at least the rate that enter_span
+   returns, where it is not 0). An exponential optical
    depth -log(1 - xi) of the rate is walked off segment by segment: where
    it runs out is a tentative collision, handed to collide(), and the next
    one is drawn there (the process has no memory, so it carries on across
@@ -1299,7 +1300,7 @@ static int track(render_context *ctx, ray r, double t_min, double t_max, rng *rn
 {
     majorant_walk walk;
     double tau = -1;  /* the rate's optical depth to the next collision; drawn once needed */
-    double least = 0;                         /* least_rate of the current span */
+    double least = 0;                         /* the least rate of the current span (enter_span) */
     int span = -1;
     walk_begin(&walk, ctx, r, t_min, t_max);
     while (walk_next(&walk)) {
@@ -1309,7 +1310,7 @@ static int track(render_context *ctx, ray r, double t_min, double t_max, rng *rn
             continue;
         }
         if (!(rate > 0)) continue;
-        if (walk.m.b != span) least = tr->least_rate ? tr->least_rate(tr->est, &walk.m) : 0, span = walk.m.b;
+        if (walk.m.b != span) least = tr->enter_span ? tr->enter_span(tr->est, &walk.m) : 0, span = walk.m.b;
         rate = max2(rate, least);
         walk.maj.sigma_bar = rate;
         if (tau < 0) tau = -log(1 - rng_uniform(rnd));
@@ -1395,7 +1396,7 @@ static vr_vec3 ratio_tracking(render_context *ctx, ray r, double t_min, double t
     e.T = v3s(1);
     tr.collide = ratio_collide;
     tr.whole = ratio_whole;
-    tr.least_rate = NULL;
+    tr.enter_span = NULL;
     tr.est = &e;
     return track(ctx, r, t_min, t_max, rr->rnd, &tr) ? e.T : v3s(0);
 }
@@ -2105,15 +2106,16 @@ typedef struct {
 } flight;
 
 /* The emission of a constant span along the flight's track from t_from
-   to t, times beta (the track-length estimator: see flight_least_rate). */
+   to t, times beta (the track-length estimator: see flight_enter_span). */
 static void flight_track_emission(flight *f, double t)
 {
     *f->L_e = add(*f->L_e, mul(*f->beta, scale(f->e_span, t - f->t_from)));
     f->t_from = t;
 }
 
-/* The least rate of a flight's tentative collisions in a span, which
-   track() asks for as the flight enters it, before its collisions.
+/* A flight enters a span (track()'s enter_span, before the span's
+   collisions): it closes the track of the constant span before, if any,
+   and returns the least rate of its tentative collisions here.
    A span of constant media counts its emission along the flight's track
    (flight_track_emission, at each collision and where the span or the
    flight ends): beta is constant between collisions and e is constant, so
@@ -2127,7 +2129,7 @@ static void flight_track_emission(flight *f, double t)
    least PATH_EMISSION_COLLISIONS along the span. Any rate >= sigma_t is a
    majorant; the extra collisions are null. */
 #define PATH_EMISSION_COLLISIONS 4
-static double flight_least_rate(void *est, const march *m)
+static double flight_enter_span(void *est, const march *m)
 {
     flight *f = est;
     int k, emits = 0;
@@ -2147,7 +2149,7 @@ static double flight_least_rate(void *est, const march *m)
 /* A tentative collision of a free flight under sigma_bar: the emission
    e(x) / sigma_bar, times beta, counted whatever the collision turns out
    to be (in expectation integral T(0, t) e(t) dt along the flight), or in
-   a constant span its track up to here (flight_least_rate), then delta
+   a constant span its track up to here (flight_enter_span), then delta
    tracking's decision; a null collision goes on (returns 1). */
 static int flight_collide(void *est, const march *m, double t, const majorant *maj)
 {
@@ -2194,7 +2196,7 @@ static int free_flight(render_context *ctx, ray r, double t_max, vr_vec3 *beta, 
     f.t_from = f.t_end = 0;
     tr.collide = flight_collide;
     tr.whole = NULL;
-    tr.least_rate = flight_least_rate;
+    tr.enter_span = flight_enter_span;
     tr.est = &f;
     if (track(ctx, r, 0, t_max, rnd, &tr)) {
         flight_track_emission(&f, f.t_end);  /* the rest of the last constant span */
@@ -2209,7 +2211,7 @@ static int free_flight(render_context *ctx, ray r, double t_max, vr_vec3 *beta, 
 /* One path from the camera along r (docs/theory.md, "12. Multiple
    scattering"): with beta the path throughput (1 at the camera),
      L = sum over flights of beta e(x) / sigma_bar at each tentative collision
-         (in constant spans, beta e along the track: flight_least_rate)
+         (in constant spans, beta e along the track: flight_enter_span)
        + sum over scattering vertices of beta L_direct (next-event estimation)
        + beta background, where the path leaves the scene,
    for up to max_depth scattering vertices, medium or surface. max_depth
