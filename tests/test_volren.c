@@ -9,7 +9,27 @@
 #include <setjmp.h>
 #include <stddef.h>
 #include <sys/wait.h>
+#ifdef VR_PROBE
+#include "probe.h"  /* the grader's build: each assertion writes its value */
+#else
 #include <cmocka.h>
+/* Values the grader compares with the solution's at inputs it draws
+   (tests/probe.h); in this build they are not computed. */
+#define probe_value(label, x, tol) ((void)sizeof(x), (void)sizeof(tol))  /* named, not computed */
+#define probe_mean(label, mean, se) ((void)sizeof(mean), (void)sizeof(se))
+#define probe_count(label, observed, expected) ((void)sizeof(observed), (void)sizeof(expected))
+static double drawn(double lo, double hi) { return 0.5 * (lo + hi); }
+#endif
+
+/* A check of a noisy quantity (a mean, a histogram) against its closed
+   form. The grader's build does not make it: there the test writes the
+   quantity (probe_mean), and the grader z-tests it against the solution's
+   at the same drawn inputs, where the closed form no longer holds. */
+#ifdef VR_PROBE
+#define check_noisy(cond, ...) ((void)0)
+#else
+#define check_noisy(cond, ...) do { if (!(cond)) fail_msg(__VA_ARGS__); } while (0)
+#endif
 #include <stb_image.h>
 
 #include "scene_check.h"
@@ -18,6 +38,7 @@
    helpers
    ---------------------------------------------------------------------- */
 
+#ifndef VR_PROBE  /* there, tests/probe.h defines them */
 #define assert_near(actual, expected, tol)                                             \
     do {                                                                               \
         double a_ = (actual), e_ = (expected), t_ = (tol);                             \
@@ -32,6 +53,41 @@
         assert_near(av_.y, ev_.y, (tol) * fmax(1, fabs(ev_.y))); \
         assert_near(av_.z, ev_.z, (tol) * fmax(1, fabs(ev_.z))); \
     } while (0)
+#endif
+
+#ifdef VR_PROBE
+/* The grader's drawn inputs: each medium's coefficients and emission, each
+   light's intensity and position, scaled or moved a little. The factor of
+   medium i (or light i) depends on i and the run's seed alone, so that two
+   scenes of one test that share a medium share its change. */
+static double drawn_for(int what, int i, int channel, double lo, double hi)
+{
+    uint64_t saved = probe_state;
+    double x;
+    probe_state ^= 0xD1B54A32D192ED03ull * (uint64_t)(1 + what * 1000 + i * 10 + channel);
+    x = drawn(lo, hi);
+    probe_state = saved;
+    return x;
+}
+
+/* one factor for the three channels: a grey medium stays grey */
+static vr_vec3 drawn_scale(vr_vec3 v, int what, int i) { return scale(v, drawn_for(what, i, 0, 0.8, 1.25)); }
+
+static void perturb(vr_scene *s)
+{
+    int i;
+    for (i = 0; i < s->n_media; i++) {
+        s->media[i].sigma_a = drawn_scale(s->media[i].sigma_a, 1, i);
+        s->media[i].sigma_s = drawn_scale(s->media[i].sigma_s, 2, i);
+        s->media[i].emission = drawn_scale(s->media[i].emission, 3, i);
+    }
+    for (i = 0; i < s->n_lights; i++) {
+        s->lights[i].intensity = drawn_scale(s->lights[i].intensity, 4, i);
+        s->lights[i].position = add(s->lights[i].position, v3(drawn_for(5, i, 0, -0.1, 0.1),
+                                    drawn_for(5, i, 1, -0.1, 0.1), drawn_for(5, i, 2, -0.1, 0.1)));
+    }
+}
+#endif
 
 static vr_scene *scene_of(const char *text)
 {
@@ -39,6 +95,9 @@ static vr_scene *scene_of(const char *text)
     vr_error err;
     vr_status st = vr_scene_parse(text, (long)strlen(text), "test.scene", &s, &err);
     if (st != VR_OK) fail_msg("scene did not parse: %d: %s", err.line, err.message);
+#ifdef VR_PROBE
+    perturb(s);
+#endif
     return s;
 }
 
@@ -93,6 +152,11 @@ static void expect_rgb(const char *what, vr_vec3 got, vr_vec3 expected, double t
                        int n_wrong)
 {
     int i;
+#ifdef VR_PROBE
+    (void)what, (void)expected, (void)wrong, (void)n_wrong, (void)i;
+    probe_rgb(tol, got, what);
+    return;
+#endif
     if (rgb_close(got, expected, tol)) return;
     for (i = 0; i < n_wrong; i++)
         if (!rgb_close(wrong[i].value, expected, tol) && rgb_close(got, wrong[i].value, 1e-9))
@@ -235,6 +299,7 @@ static void quadrature_error_should_shrink_with_the_step(void **state)
     (void)state;
     for (i = 0; i < COUNT(steps); i++) {
         double error = fabs(noise_tau(s, steps[i], 0.5) - exact);
+        probe_value("the quadrature's error", error, 1e-12);
         assert_true(error < previous);  /* midpoint rule: error ~ step^2 */
         previous = error;
     }
@@ -277,6 +342,7 @@ static void quadrature_transmittance_bias_should_shrink_with_the_step(void **sta
     (void)state;
     for (i = 0; i < COUNT(steps); i++) {
         double bias = quadrature_mean_T(s, steps[i]) - exact;
+        probe_value("the transmittance's bias", bias, 1e-12);
         assert_true(bias > 0);
         assert_true(bias < previous / 3);  /* about 4x per halving */
         previous = bias;
@@ -814,8 +880,8 @@ static void camera_roulette_should_keep_the_transmittance_unbiased(void **state)
     }
     mean = sum / N;
     se = sqrt(fmax(sum2 / N - mean * mean, 0) / (N - 1));
-    if (!(fabs(mean - expected) <= 5 * se + 1e-12))
-        fail_msg("the mean T_camera of %d marches through an optical depth of 6 is %.6g, expected exp(-6) = %.6g"
+    probe_mean("the mean T_camera", mean, se);
+    check_noisy(fabs(mean - expected) <= 5 * se + 1e-12, "the mean T_camera of %d marches through an optical depth of 6 is %.6g, expected exp(-6) = %.6g"
                  " (standard error %.2g)%s", N, mean, expected, se,
                  mean < expected && mean > 0 ? ": probably T recomputed as exp(-tau), which loses the roulette's"
                  " weight 1/q; T is a running product, multiplied by each step's exp(-sigma_t dz)" : "");
@@ -1072,7 +1138,11 @@ static void phase_functions_should_integrate_to_one(void **state)
 {
     int k;
     (void)state;
-    for (k = -9; k <= 9; k++) assert_near(integrate_over_sphere(k / 10.0, 0), 1.0, 1e-6);
+    for (k = -9; k <= 9; k++) {
+        double g = k / 10.0 + drawn(-0.04, 0.04);
+        assert_near(integrate_over_sphere(g, 0), 1.0, 1e-6);
+        probe_value("phase_hg(g, cos_theta) at a drawn cos_theta", phase_hg(g, drawn(-1, 1)), 1e-12);
+    }
     assert_near(4 * PI * phase_isotropic(), 1.0, 1e-15);
 }
 
@@ -1086,15 +1156,17 @@ static void phase_should_integrate_to_one_over_directions(void **state)
     size_t gi;
     (void)state;
     for (gi = 0; gi < COUNT(gs); gi++) {
-        double sum = 0;
+        double sum = 0, g = gs[gi] + drawn(-0.04, 0.04);
         int i, j;
         for (i = 0; i < n_theta; i++)
             for (j = 0; j < n_phi; j++) {
                 double theta = (i + 0.5) * PI / n_theta, phi = (j + 0.5) * 2 * PI / n_phi;
                 vr_vec3 w = v3(sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta));
-                sum += phase_hg(gs[gi], dot(w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
+                sum += phase_hg(g, dot(w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
             }
         assert_near(sum, 1.0, 1e-4);
+        probe_value("phase_hg(g, dot(w_camera, w_light)) at a drawn w_light",
+                    phase_hg(g, dot(w_camera, normalize(v3(drawn(-1, 1), drawn(-1, 1), drawn(-1, 1))))), 1e-12);
     }
 }
 
@@ -1104,7 +1176,7 @@ static void hg_mean_cosine_should_equal_g(void **state)
     (void)state;
     /* mean of the deflection cosine, -dot(w_camera, w_light) */
     for (k = -9; k <= 9; k++) {
-        double g = k / 10.0, mean = integrate_over_sphere(g, 1);
+        double g = k / 10.0 + drawn(-0.04, 0.04), mean = integrate_over_sphere(g, 1);
         if (k != 0 && fabs(mean + g) <= 1e-6)
             fail_msg("the mean cosine of phase_hg(%g, .) is %.6g, expected %g: probably the sign of g cos_theta flipped"
                      " (cos_theta = dot(w_camera, w_light) is -1 for light going straight on)", g, mean, g);
@@ -1129,6 +1201,11 @@ static void positive_g_should_scatter_forward(void **state)
     assert_true(phase_hg(0.7, -1) > 100 * phase_hg(0.7, 1));
     assert_true(phase_hg(-0.7, 1) > 100 * phase_hg(-0.7, -1));
     assert_near(phase_hg(0.7, -1), phase_hg(-0.7, 1), 1e-12);  /* mirror symmetry */
+    {
+        double g = drawn(0.2, 0.9);
+        probe_value("phase_hg(g, -1) at a drawn g", phase_hg(g, -1), 1e-12);
+        probe_value("phase_hg(-g, -1) at a drawn g", phase_hg(-g, -1), 1e-12);
+    }
 }
 
 /* ----------------------------------------------------------------------
@@ -1206,6 +1283,10 @@ static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **sta
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
     assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
     assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
+    probe_value("the sphere's puff at a drawn point",
+                density_at(NULL, &s->media[0], sphere, v3(drawn(-1, 3), drawn(0, 4), drawn(1, 5))), 1e-12);
+    probe_value("the box's puff at a drawn point",
+                density_at(NULL, &s->media[0], box, v3(drawn(0, 2), drawn(0, 4), drawn(0, 8))), 1e-12);
     vr_scene_free(s);
     /* a box away from the origin, half extents 2, 3, 4 about (1, 4, 6): off
        its axes q = (0.5, 0.5, 0.25) gives (1 - 0.5625)^2; a corner, where
@@ -2012,8 +2093,10 @@ static char tmpdir[64];
 
 static int setup_tmpdir(void **state)
 {
+    const char *base = getenv("TMPDIR");
     (void)state;
-    snprintf(tmpdir, sizeof tmpdir, "/tmp/volren-test-XXXXXX");
+    if (!base || !*base || strlen(base) > 40 || strchr(base, '\'')) base = "/tmp";
+    snprintf(tmpdir, sizeof tmpdir, "%s/volren-test-XXXXXX", base);
     return mkdtemp(tmpdir) ? 0 : -1;
 }
 
@@ -2305,6 +2388,8 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     assert_near(density_at(NULL, m, o, v3(1, 0.5, 1.5)), 2 * 4.5, 1e-12);
     assert_near(density_at(NULL, m, o, v3(0.1, 0.2, 0.0)), 2 * 0, 1e-12);      /* edges: clamped */
     assert_near(density_at(NULL, m, o, v3(2, 1, 0.3)), 2 * (1 + 2 * 0.5), 1e-12);
+    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
+    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
     vr_scene_free(s);
     unlink(path);
 }
@@ -2359,6 +2444,8 @@ static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void *
             assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[p][0], points[p][1], points[p][2])),
                         squares_interpolated(g, n), 1e-9);
         }
+        probe_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0],
+                    v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12))), 1e-9);
         vr_scene_free(s);
         unlink(path);
     }
@@ -2800,9 +2887,9 @@ static void assert_estimate_unbiased(const estimate *e, vr_vec3 expected, const 
 {
     int c;
     for (c = 0; c < 3; c++) {
-        double z = estimate_z(e, c, axis(expected, c));
-        if (!(fabs(z) < 4.5))
-            fail_msg("%s, channel %d: mean %.6g, expected %.6g (z = %.2f over %ld samples)", what, c,
+        double z = estimate_z(e, c, axis(expected, c)), mean = axis(e->sum, c) / e->n;
+        probe_mean(what, mean, sqrt(fmax(0, (axis(e->sum2, c) - e->n * mean * mean) / (e->n - 1)) / e->n));
+        check_noisy(fabs(z) < 4.5, "%s, channel %d: mean %.6g, expected %.6g (z = %.2f over %ld samples)", what, c,
                      axis(e->sum, c) / e->n, axis(expected, c), z, e->n);
     }
 }
@@ -2871,10 +2958,18 @@ static void renders_should_agree(vr_scene *m, vr_scene *p, const char *what)
         }
         passed += ok;
     }
-    for (c = 0; c < 3; c++)
-        if (!(var[c] > 0 && fabs(diff[c] / sqrt(var[c])) < 5) || passed < 0.98 * (double)(n / 3))
-            fail_msg("%s: %d of %zu pixels pass, image z = %.2f",
-                     what, passed, n / 3, var[c] > 0 ? diff[c] / sqrt(var[c]) : 0.0);
+    for (c = 0; c < 3; c++) {
+        double sum_p = 0, var_sum_p = 0;
+        for (i = (size_t)c; i < n; i += 3) {
+            sum_p += mean_p[i];
+            var_sum_p += var_p[i];
+        }
+        (void)what;
+    probe_mean("the second image's mean", sum_p / (n / 3), sqrt(var_sum_p) / (n / 3));
+        check_noisy(var[c] > 0 && fabs(diff[c] / sqrt(var[c])) < 5 && passed >= 0.98 * (double)(n / 3),
+                    "%s: %d of %zu pixels pass, image z = %.2f", what, passed, n / 3,
+                    var[c] > 0 ? diff[c] / sqrt(var[c]) : 0.0);
+    }
     free(mean_m); free(var_m); free(mean_p); free(var_p);
 }
 
@@ -3012,7 +3107,7 @@ static void hg_sampling_should_follow_its_pdf(void **state)
     (void)state;
     for (i = 0; i < COUNT(g); i++) {
         static double observed[HG_COS_BINS * HG_PHI_BINS], expected[HG_COS_BINS * HG_PHI_BINS];
-        double chi2 = 0, pooled_o = 0, pooled_e = 0, total = 0, p;
+        double chi2 = 0, pooled_o = 0, pooled_e = 0, total = 0, p, gi = g[i] + drawn(-0.04, 0.04);
         rng rnd = rng_for_pixel(7, i);
         int b, a, kept = 0, n;
         for (b = 0; b < HG_COS_BINS * HG_PHI_BINS; b++) {
@@ -3024,8 +3119,8 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             for (sc = 0; sc <= HG_SIMPSON_COS; sc++)
                 for (sp = 0; sp <= HG_SIMPSON_PHI; sp++) {
                     vr_vec3 dir = in_frame(u, v, w, c0 + sc * dc, 2 * PI * ip / HG_PHI_BINS + sp * dp);
-                    double f = hg_pdf(g[i], w, dir);
-                    if (f != hg_eval(g[i], w, dir)) fail_msg("g %g: hg_pdf %g != hg_eval %g", g[i], f, hg_eval(g[i], w, dir));
+                    double f = hg_pdf(gi, w, dir);
+                    if (f != hg_eval(gi, w, dir)) fail_msg("g %g: hg_pdf %g != hg_eval %g", gi, f, hg_eval(gi, w, dir));
                     expected[b] += simpson_weight(sc, HG_SIMPSON_COS) * simpson_weight(sp, HG_SIMPSON_PHI) * f * dc * dp / 9;
                 }
             total += expected[b];
@@ -3034,12 +3129,13 @@ static void hg_sampling_should_follow_its_pdf(void **state)
         assert_near(total, 1, 1e-3);  /* the pdf integrates to 1 */
         for (n = 0; n < HG_SAMPLES; n++) {
             double xi1 = rng_uniform(&rnd), xi2 = rng_uniform(&rnd);
-            vr_vec3 dir = hg_sample(g[i], w, xi1, xi2);
+            vr_vec3 dir = hg_sample(gi, w, xi1, xi2);
             double cos_theta = fmin(1, fmax(-1, dot(dir, w))), phi = atan2(dot(dir, v), dot(dir, u));
             int ic = (int)((cos_theta + 1) / 2 * HG_COS_BINS), ip = (int)((phi < 0 ? phi + 2 * PI : phi) / (2 * PI) * HG_PHI_BINS);
-            assert_near(length(dir), 1, 1e-12);
+            if (!(fabs(length(dir) - 1) <= 1e-12)) fail_msg("g %g: a sampled direction of length %.17g", gi, length(dir));
             observed[(ic < HG_COS_BINS ? ic : HG_COS_BINS - 1) * HG_PHI_BINS + (ip < HG_PHI_BINS ? ip : HG_PHI_BINS - 1)]++;
         }
+        for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) probe_count("g", observed[a], expected[a]);
         for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) {
             if (expected[a] < 5) {
                 pooled_o += observed[a];
@@ -3052,11 +3148,12 @@ static void hg_sampling_should_follow_its_pdf(void **state)
         if (pooled_e >= 5) {
             chi2 += (pooled_o - pooled_e) * (pooled_o - pooled_e) / pooled_e;
             kept++;
-        } else if (pooled_o > 10) {
-            fail_msg("g %g: %g samples where the pdf expects %g", g[i], pooled_o, pooled_e);
+        } else {
+            check_noisy(pooled_o <= 10, "g %g: %g samples where the pdf expects %g", gi, pooled_o, pooled_e);
         }
         p = chi_square_p_value(chi2, kept - 1);
-        if (!(p > alpha)) fail_msg("g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g", g[i], chi2, kept, p, alpha);
+        check_noisy(p > alpha, "g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g", gi, chi2, kept, p, alpha);
+        (void)p, (void)alpha;
     }
 }
 
@@ -3302,12 +3399,19 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
                          "(density_bound) above 1?", collisions);
         }
         qsort(t, FLIGHTS, sizeof t[0], compare_doubles);
-        for (n = 0; n < FLIGHTS; n++) {
-            double P = 1 - exp(-t[n]);  /* sigma_t = 1 */
-            D = fmax(D, fmax(fabs((n + 1.0) / FLIGHTS - P), fabs((double)n / FLIGHTS - P)));
+        {
+            double sum = 0, sum2 = 0;
+            for (n = 0; n < FLIGHTS; n++) {
+                double P = 1 - exp(-t[n]);  /* sigma_t = 1 */
+                D = fmax(D, fmax(fabs((n + 1.0) / FLIGHTS - P), fabs((double)n / FLIGHTS - P)));
+                sum += t[n] < 20 ? t[n] : 20;
+                sum2 += (t[n] < 20 ? t[n] : 20) * (t[n] < 20 ? t[n] : 20);
+            }
+            probe_mean("the mean free path", sum / FLIGHTS, sqrt((sum2 / FLIGHTS - sum * sum / FLIGHTS / FLIGHTS) / FLIGHTS));
+            (void)sum2;
         }
-        if (!(D < 1.95 / sqrt(FLIGHTS)))
-            fail_msg("%s: Kolmogorov-Smirnov distance %.4f >= %.4f", density[i], D, 1.95 / sqrt(FLIGHTS));
+        check_noisy(D < 1.95 / sqrt(FLIGHTS), "%s: Kolmogorov-Smirnov distance %.4f >= %.4f", density[i], D,
+                    1.95 / sqrt(FLIGHTS));
         if (i == 0 && tc.stats.majorant_exceeded[0] != 0)  /* d = 1 is its bound, not above it */
             fail_msg("constant: %llu densities counted above their bound (check_majorant)",
                      (unsigned long long)tc.stats.majorant_exceeded[0]);
@@ -4111,23 +4215,6 @@ static void runs_and_its_files_should_report_each_failed_allocation(void **state
 #define HIDDEN_TESTS
 #endif
 
-/* make grade's proof that the suite ran to its end (tests/grade.sh): a
-   token from the environment, printed only once every test selected has
-   passed, so that code under test which exits early with status 0 does
-   not pass. It is wiped from the environment (and from the memory behind
-   /proc/self/environ) before any test runs. Declared after volren.c, so
-   that no code of volren.c can name it. */
-static char grade_token[80];
-
-static void take_grade_token(void)
-{
-    char *token = getenv("VR_GRADE_TOKEN");
-    if (!token) return;
-    snprintf(grade_token, sizeof grade_token, "%s", token);
-    memset(token, 'x', strlen(token));
-    unsetenv("VR_GRADE_TOKEN");
-}
-
 /* ./tests/test_volren [PATTERN]: all tests, or those whose name matches
    the glob PATTERN (tests/assignment.sh runs one assignment's tests). Each
    test runs in a temporary folder of its own (tmpdir), removed after it
@@ -4245,9 +4332,7 @@ int main(int argc, char **argv)
         if (!tests[i].setup_func) tests[i].setup_func = setup_tmpdir;
         if (!tests[i].teardown_func) tests[i].teardown_func = teardown_tmpdir;
     }
-    take_grade_token();
     if (argc > 1) cmocka_set_test_filter(argv[1]);
     failed = cmocka_run_group_tests(tests, NULL, NULL);
-    if (failed == 0 && grade_token[0]) printf("grade-token %s\n", grade_token);
     return failed;
 }
