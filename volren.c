@@ -353,12 +353,17 @@ static double grid_lookup(const vr_density *density, const vr_object *o, vr_vec3
         i1[a] = n > 1 ? i0[a] + 1 : 0;
         f[a] = g - (double)i0[a];
     }
-#define VOXEL(ix, iy, iz) ((double)v[(iz) * nxy + (iy) * nx + (ix)])
-    return lerp(lerp(lerp(VOXEL(i0[0], i0[1], i0[2]), VOXEL(i1[0], i0[1], i0[2]), f[0]),
-                     lerp(VOXEL(i0[0], i1[1], i0[2]), VOXEL(i1[0], i1[1], i0[2]), f[0]), f[1]),
-                lerp(lerp(VOXEL(i0[0], i0[1], i1[2]), VOXEL(i1[0], i0[1], i1[2]), f[0]),
-                     lerp(VOXEL(i0[0], i1[1], i1[2]), VOXEL(i1[0], i1[1], i1[2]), f[0]), f[1]), f[2]);
-#undef VOXEL
+    {
+        /* the eight voxels around x: mixed along x, then y, then z */
+        double c[2][2];
+        int dy, dz;
+        for (dz = 0; dz < 2; dz++)
+            for (dy = 0; dy < 2; dy++) {
+                size_t row = (dz ? i1[2] : i0[2]) * nxy + (dy ? i1[1] : i0[1]) * nx;
+                c[dz][dy] = lerp(v[row + i0[0]], v[row + i1[0]], f[0]);
+            }
+        return lerp(lerp(c[0][0], c[0][1], f[1]), lerp(c[1][0], c[1][1], f[1]), f[2]);
+    }
     /* SOLUTION END */
 }
 
