@@ -52,7 +52,8 @@ REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
 
-.PHONY: all run check test fuzz bench references scenes deps clean assignment assignment-check grade gradescope pictures doc-links estimators \
+
+.PHONY: all run check test grader-flags fuzz bench references scenes deps clean assignment assignment-check grade gradescope pictures doc-links estimators \
         handin-references handin-check cross-check
 SHELL = /bin/bash
 
@@ -81,6 +82,17 @@ HIDDEN = $(if $(wildcard tests/hidden/tests.c),-DVR_HIDDEN_TESTS)
 SUITE = $(REFDEFS) $(HIDDEN) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
 tests/test_volren: tests/test_volren.c volren.c volren.h $(wildcard tests/hidden/*.c) | deps
 	$(CC) $(CFLAGS) $(SUITE)
+
+# The suite as the grader runs it (tests/probe.h): each graded test writes
+# the values it computes, at inputs drawn from a seed, for the grader to
+# judge (tests/course/grade.py). No cmocka.
+PROBE = -DVR_PROBE -Wno-unused-variable -Wno-unused-but-set-variable -Wno-unused-function $(REFDEFS) -DVR_NO_MAIN
+tests/probe_volren: tests/test_volren.c tests/probe.h volren.c volren.h $(wildcard tests/hidden/*.c) | deps
+	$(CC) $(CFLAGS) $(PROBE) $(HIDDEN) -o $@ tests/test_volren.c $(LDLIBS)
+
+# The compiler and the flags the grader builds a student's file with, a line each.
+grader-flags:
+	@printf '%s\n' '$(CC)' '$(filter-out -Werror,$(CFLAGS))' '$(LDLIBS)' '$(PROBE)'
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
 tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps

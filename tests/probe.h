@@ -53,8 +53,10 @@ static int     probe_on;     /* a test is being probed */
 static void probe_line(char kind, double tol, double value, const char *label)
 {
     char text[120];
-    size_t i;
-    snprintf(text, sizeof text, "%s", label ? label : "");
+    size_t i, n = label ? strlen(label) : 0;
+    if (n > sizeof text - 1) n = sizeof text - 1;
+    memcpy(text, label ? label : "", n);
+    text[n] = '\0';
     for (i = 0; text[i]; i++)
         if ((unsigned char)text[i] <= ' ' || (unsigned char)text[i] >= 127) text[i] = '_';
     fprintf(probe_out, "%c %.17g %.17g %s\n", kind, tol, value, text[0] ? text : "-");
