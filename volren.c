@@ -279,6 +279,14 @@ static int nearest_surface(const vr_scene *s, ray r, double t_min, double t_max,
    docs/theory.md, "Densities", has the formulas and pictures.
    ====================================================================== */
 
+/* p, relative to the centre of o's box, in units of its half extents h:
+   the box is [-1, 1]^3 (the coordinates of the puff and the plume). */
+static vr_vec3 in_half_extents(const vr_object *o, vr_vec3 p)
+{
+    vr_vec3 h = scale(sub(o->max, o->min), 0.5);
+    return v3(p.x / h.x, p.y / h.y, p.z / h.z);
+}
+
 /* puff(p) = (1 - r^2)^2 for r < 1, else 0, with r = |p| / R for a sphere
    and r = |p / h| (h = half extents) for a box: 1 in the middle, falling
    smoothly (zero slope) to 0 at the boundary. */
@@ -290,8 +298,7 @@ static double puff_profile(const vr_object *o, vr_vec3 p)
         if (o->radius <= 0) return 0;
         r2 = dot(p, p) / (o->radius * o->radius);
     } else {
-        vr_vec3 half = scale(sub(o->max, o->min), 0.5);
-        vr_vec3 q = v3(p.x / half.x, p.y / half.y, p.z / half.z);
+        vr_vec3 q = in_half_extents(o, p);
         r2 = dot(q, q);
     }
     return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
@@ -520,6 +527,13 @@ typedef struct {
     double           z, dz;                   /* its sample point (ray parameter) and length */
     long             steps;                   /* steps marched so far (a whole span is none) */
 } march;
+
+/* The offset xi in [0, 1) of one ray's march: drawn once per ray, or the
+   steps' midpoints (0.5) where the scene turns jitter off. */
+static double march_offset(const vr_scene *s, rng *rnd)
+{
+    return s->march.jitter ? rng_uniform(rnd) : 0.5;
+}
 
 static void march_begin(march *m, render_context *ctx, ray r, double t_min, double t_max,
                         double dt, double xi, int whole_homogeneous)
@@ -782,7 +796,7 @@ static vr_vec3 march_camera_ray(render_context *ctx, ray r, double t_min, double
     march m;
     double d[VR_MAX_OBJECTS];  /* each of the span's media's density at the step */
     vr_vec3 L_e = v3s(0), L_s = v3s(0), T = v3s(1), tau = v3s(0), w_camera = scale(r.dir, -1);
-    double xi = s->march.jitter ? rng_uniform(ctx->rnd) : 0.5;  /* one offset per ray */
+    double xi = march_offset(s, ctx->rnd);  /* one offset per ray */
     march_begin(&m, ctx, r, t_min, t_max, s->march.step, xi, 0);
     while (march_next(&m)) {
         vr_vec3 x = ray_at(r, m.z);
@@ -875,8 +889,7 @@ static vr_vec3 radiance_terms(render_context *ctx, ray r, ray_terms *t)
 #define PLUME_RISE        0.08  /* the height over which it fades in above the floor */
 static double plume_profile(render_context *ctx, const vr_density *density, const vr_object *o, vr_vec3 p)
 {
-    vr_vec3 half = scale(sub(o->max, o->min), 0.5);
-    vr_vec3 u = v3(p.x / half.x, p.y / half.y, p.z / half.z), q = scale(p, density->scale);
+    vr_vec3 u = in_half_extents(o, p), q = scale(p, density->scale);
     double t = 0.5 * (u.y + 1), radius = PLUME_RADIUS + PLUME_WIDENING * t, r2, across, detail;
     double swirl_x = PLUME_SWIRL * t * fbm_of(ctx, scale(q, PLUME_SWIRL_SCALE), density->octaves,
                                               density->seed + PLUME_SWIRL_SEEDS);
@@ -1058,13 +1071,16 @@ static double nearest_to_centre(double lo, double hi)
 
 /* The puff's largest value over a cell [lo, hi] of the unit cube (the
    object's box scaled to [0, 1]^3; a sphere's box is its centre +- R):
-   (1 - r^2)^2 at the cell's point nearest the centre. */
+   the puff at the cell's point nearest the centre, in half extents: the
+   puff of a sphere of radius 1 there. */
 static double puff_bound(const double lo[3], const double hi[3])
 {
-    double r2 = 0;
-    int a;
-    for (a = 0; a < 3; a++) r2 += nearest_to_centre(lo[a], hi[a]) * nearest_to_centre(lo[a], hi[a]);
-    return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
+    vr_object unit_sphere;
+    memset(&unit_sphere, 0, sizeof unit_sphere);
+    unit_sphere.shape = VR_SPHERE;
+    unit_sphere.radius = 1;
+    return puff_profile(&unit_sphere, v3(nearest_to_centre(lo[0], hi[0]), nearest_to_centre(lo[1], hi[1]),
+                                         nearest_to_centre(lo[2], hi[2])));
 }
 
 /* The plume's largest value over a cell (plume_profile): its height t is
@@ -1851,20 +1867,33 @@ static int cached_transmittance(const cache_grid *g, vr_vec3 x, vr_vec3 *T)
 static vr_vec3 cache_transmittance(render_context *ctx, const cache_grid *g, const vr_object *o, vr_vec3 x,
                                    vr_vec3 w_light, double dist, rng *rnd)
 {
+    const vr_scene *s = ctx->scene;
     march m;
     ray r;
-    vr_vec3 T = v3s(1), tau = v3s(0);  /* T: the grid's part, 1 if the march gets to the light */
+    vr_vec3 T = v3s(1), tau;  /* T: the grid's part, 1 if the march gets to the light */
+    double xi, t_end = dist, tau_free;
     if (cached_transmittance(g, x, &T)) return T;
     ctx->stats.shadow_rays++;
     r.origin = x;
     r.dir = w_light;
-    march_begin(&m, ctx, r, 0, dist, ctx->scene->march.shadow_step, ctx->scene->march.jitter ? rng_uniform(rnd) : 0.5, 1);
+    xi = march_offset(s, rnd);
+    /* the steps of the shadow ray's march up to the first that ends in a
+       cell of o holding tau (no density is looked up here)... */
+    march_begin(&m, ctx, r, 0, dist, s->march.shadow_step, xi, 1);
     while (march_next(&m)) {
-        vr_vec3 end = ray_at(r, m.z + (1 - m.xi) * m.dz);  /* where the step ends */
-        tau = add(tau, scale(extinction_at(&m, ray_at(r, m.z), NULL), m.dz));
-        if (inside_object(o, end) && cached_transmittance(g, end, &T)) break;
+        double end = m.z + (1 - m.xi) * m.dz;
+        if (inside_object(o, ray_at(r, end)) && cached_transmittance(g, ray_at(r, end), &T)) {
+            t_end = end;
+            break;
+        }
     }
-    ctx->stats.shadow_steps += (uint64_t)m.steps;
+    /* ...marched by optical_depth(), the same steps, without the roulette
+       (tau_survives: a tau_free of infinity lets every step survive), which
+       would make the light that the grid's nodes hold noisy */
+    tau_free = ctx->tau_free;
+    ctx->tau_free = INFINITY;
+    tau = optical_depth(ctx, r, 0, t_end, s->march.shadow_step, xi);
+    ctx->tau_free = tau_free;
     return mul(vexp(scale(tau, -1)), T);
 }
 
