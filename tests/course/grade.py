@@ -276,6 +276,13 @@ def compose(student, lecturer, replaced):
 
 # ---- the grader
 
+def quick(cflags):
+    """The grader's builds compile at -O1: three times faster to build than
+    -O3, and at most twice as slow to run, well inside a test's limit. The
+    floats are the same (-ffp-contract=off)."""
+    return [f for f in cflags if not re.fullmatch(r"-O[0-9s]", f)] + ["-O1"]
+
+
 class Build:
     def __init__(self, assignment, replaced):
         self.assignment = assignment
@@ -356,14 +363,20 @@ class Grader:
         for path in PUBLIC_SOURCES:
             with open(os.path.join(self.root, path), "rb") as f:
                 self.box.write_file(os.path.join(folder, "build", os.path.dirname(path)), os.path.basename(path), f.read())
-        cc, cflags, ldlibs = flags["cc"], flags["cflags"], flags["ldlibs"]
-        for argv, out in ((cc + cflags + ["-o", "volren", "build/volren.c"] + ldlibs, "volren"),
-                          (cc + cflags + flags["probe"] + ["-o", "probe", "build/tests/test_volren.c"] + ldlibs, "probe")):
-            result = self.compile(argv, folder, True)
-            if result.returncode != 0 or result.timed_out:
-                b.problem = "your file does not compile (%s):\n%s" % (
-                    result.why() or "the compiler's messages follow", self.messages(result, folder))
-                return b
+        cc, cflags, ldlibs = flags["cc"], quick(flags["cflags"]), flags["ldlibs"]
+        # volren and the probe at once, on two cores; the probe's messages,
+        # the same as volren's for the student's own lines, only where volren built
+        script = "%s 2>probe.log & p=$!; %s; v=$?; wait $p; exit $((v ? 1 : $? ? 2 : 0))" % (
+            shlex.join(cc + cflags + flags["probe"] + ["-o", "probe", "build/tests/test_volren.c"] + ldlibs),
+            shlex.join(cc + cflags + ["-o", "volren", "build/volren.c"] + ldlibs))
+        result = self.compile(["/bin/sh", "-c", script], folder, True)
+        if result.returncode == 2 and not result.timed_out:
+            result.output, _ = self.box.read_file(folder, "probe.log", sandbox.OUTPUT_KEPT)
+            result.output = result.output or b""
+        if result.returncode != 0 or result.timed_out:
+            b.problem = "your file does not compile (%s):\n%s" % (
+                result.why() or "the compiler's messages follow", self.messages(result, folder))
+            return b
         b.volren, b.probe = os.path.join(folder, "volren"), os.path.join(folder, "probe")
         if any(t.hidden for t in self.course.tests_of(a)):
             b.hidden_probe = self.build_hidden(a, text, flags)
@@ -380,7 +393,7 @@ class Grader:
         for path in PUBLIC_SOURCES:
             shutil.copy(os.path.join(self.root, path), os.path.join(folder, "build", path))
         shutil.copytree(os.path.join(self.root, "tests", "hidden"), os.path.join(folder, "build", "tests", "hidden"))
-        argv = (flags["cc"] + flags["cflags"] + flags["probe"] + ["-DVR_HIDDEN_TESTS", "-o", "probe",
+        argv = (flags["cc"] + quick(flags["cflags"]) + flags["probe"] + ["-DVR_HIDDEN_TESTS", "-o", "probe",
                 "build/tests/test_volren.c"] + flags["ldlibs"])
         result = self.compile(argv, folder, False)
         if result.returncode != 0:
@@ -424,6 +437,11 @@ class Grader:
         name = t.handin
         scene = os.path.join(self.root, "scenes", "handin", name + ".scene")
         reference = os.path.join(self.root, "tests", "reference", "handin", name + ".exr")
+        grids = os.path.join(self.root, "scenes", "grids")
+        if os.path.exists(os.path.join(self.private.folder, "handin", name + ".exr")):  # setup's secret variant
+            scene = os.path.join(self.private.folder, "handin", name + ".scene")
+            reference = os.path.join(self.private.folder, "handin", name + ".exr")
+            grids = os.path.join(self.private.folder, "grids")
         cwd = self.box.scratch("handin")
         for d in ("handin", "grids"):
             os.mkdir(os.path.join(cwd, d))
@@ -433,7 +451,7 @@ class Grader:
             text = f.read()
         self.box.write_file(os.path.join(cwd, "handin"), name + ".scene", text)
         for grid in re.findall(rb"\.\./grids/([a-z0-9_-]+\.vol)", text):
-            with open(os.path.join(self.root, "scenes", "grids", grid.decode()), "rb") as f:
+            with open(os.path.join(grids, grid.decode()), "rb") as f:
                 self.box.write_file(os.path.join(cwd, "grids"), grid.decode(), f.read())
         seed = str(int.from_bytes(os.urandom(3), "little"))
         seconds = self.timings.get(t.name, HANDIN_SECONDS / 5.0)
@@ -541,6 +559,19 @@ def grade_file(root, private, text, opts, results_path, user, box_root, log=prin
     return results.document()
 
 
+def default_user():
+    """The student's user where the grader runs as root and it exists
+    (Gradescope's setup makes it), else None: the code runs as the caller."""
+    if os.geteuid() != 0:
+        return None
+    import pwd
+    try:
+        pwd.getpwnam(STUDENT_USER)
+        return STUDENT_USER
+    except KeyError:
+        return None
+
+
 def lecturer_grade(args):
     """grade --student FILE in the lecturer's tree, as the autograder does."""
     root = os.getcwd()
@@ -556,14 +587,7 @@ def lecturer_grade(args):
             text = read_bounded(os.path.dirname(os.path.abspath(path)), os.path.basename(path))
     else:
         text = regions.level(regions.read("volren.c"), "guided")
-    user = args.user
-    if user is None and os.geteuid() == 0:
-        try:
-            import pwd
-            pwd.getpwnam(STUDENT_USER)
-            user = STUDENT_USER
-        except KeyError:
-            pass
+    user = args.user or default_user()
     work = tempfile.mkdtemp(prefix="volren-grade.")
     try:
         os.chmod(work, 0o711)

@@ -35,7 +35,9 @@ REGIONS_DIR = os.path.join("tests", "regions")
 
 # The lecturer's files, which stay out of the student tree (a path, or a
 # folder and all below it; those missing are fine).
-LECTURER_ONLY = ["tests/hidden", "tests/gradescope", "tests/course/hostile", "tests/course/gradescope.py"]
+LECTURER_ONLY = ["tests/hidden", "tests/gradescope", "tests/course/hostile.py", "tests/course/gradescope.py",
+                 "tests/course/handin.py", "tests/course/mutants.py", "tests/assignment.sh", "tests/grade.sh",
+                 "tests/gradescope.sh", "tests/handin.sh", "tests/mutants.sh"]
 
 LEVELS = ("guided", "full")
 
@@ -542,6 +544,15 @@ TRIVIAL = re.compile(r"[{}();\s]*(else)?[{}();\s]*")
 JUMP = re.compile(r"(break|continue|return)\b")
 
 
+# A loop's or a branch's head alone, such as "for (a = 0; a < 3; a++) {":
+# the shape of code, which the given code shares, not its formula.
+HEADER = re.compile(r"(\}\s*)?(for|if|while|switch|else)\b[^;{}]*(;[^;{}]*;[^;{}]*)?\{")
+
+
+# A local named for a field, such as "const vr_medium *med = m->medium[k];".
+ACCESS = re.compile(r"(const\s+)?\w+\s*\*?\s*\w+\s*=\s*[\w.]+(->\w+|\.\w+|\[\w+\])*;")
+
+
 def solution_lines(region):
     """The lines of a region that give its solution away: stripped, with
     their comments gone; not blank, not a brace, not a short jump, and of
@@ -549,7 +560,8 @@ def solution_lines(region):
     out = []
     for code in blank_comments(region.lines):
         code = code.strip()
-        if len(code) < 16 or TRIVIAL.fullmatch(code) or (JUMP.match(code) and len(code) < 20):
+        if (len(code) < 16 or TRIVIAL.fullmatch(code) or (JUMP.match(code) and len(code) < 20) or HEADER.fullmatch(code)
+                or ACCESS.fullmatch(code)):
             continue
         if code not in out:
             out.append(code)

@@ -95,6 +95,12 @@ class Sandbox:
                 raise PermissionError("the student's user may not be root")
         os.makedirs(root, exist_ok=True)
         os.chmod(root, 0o711)  # the student's user may enter its scratch, and list nothing
+        if self.uid is not None:
+            folder = os.path.dirname(os.path.abspath(root))
+            while folder != os.path.dirname(folder):
+                if not os.stat(folder).st_mode & stat.S_IXOTH:
+                    raise PermissionError("the student's user cannot reach %s: %s is closed to it (chmod o+x)" % (root, folder))
+                folder = os.path.dirname(folder)
         self.namespaces = self._namespaces()
         self.count = 0
 

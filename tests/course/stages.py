@@ -270,12 +270,29 @@ def level_report(walk, stages, lvl):
 
 # ---- 4. the grader
 
-def grade_step(work):
-    """Step 4, the grader's checks: make grade scores the stub tree of each
-    level (work/LEVEL-student.c) 0, and the solution in full."""
-    # ==== step 4: to be filled with the grader's checks ====
-    print("== 4. (the grader checks follow)")
-    return True
+def grade_step(root, work):
+    """Step 4, the grader (grade.py): the solution at the full level scores
+    every point, and the guided student tree's stubs none."""
+    import grade
+    private = grade.prepare(root, os.path.join(work, "grader"))
+    solution = regions.read(os.path.join(root, "volren.c"))
+    ok = True
+    for what, text, want_all in (("the solution at the full level", regions.level(solution, "full"), True),
+                                 ("the guided tree's stubs", regions.stub(regions.level(solution, "guided")), False)):
+        doc = grade.grade_file(root, private, text, grade.options(None), os.path.join(work, "results.json"),
+                               grade.default_user(), os.path.join(work, "runs"), log=lambda line: None)
+        got = sum(t["score"] for t in doc["tests"])
+        most = sum(t["max_score"] for t in doc["tests"])
+        if got != (most if want_all else 0):
+            ok = False
+            print("FAIL: %s scores %g of %g" % (what, got, most))
+            for t in doc["tests"]:
+                if (t["status"] == "passed") != want_all:
+                    print("   %s: %s" % (t["name"], t["output"].split("\n")[0]))
+        else:
+            print("   %s scores %g of %g" % (what, got, most), flush=True)
+    print("== 4. the grader scores the solution in full and the stubs 0")
+    return ok
 
 
 # ---- the command
@@ -293,6 +310,7 @@ def check(root="."):
         print("\n".join(problems))
         return False
     work = tempfile.mkdtemp(prefix="volren-stages.")
+    os.chmod(work, 0o711)  # the grader's runs below it, as the student's user (grade_step)
     try:
         walk = Walk(os.path.abspath(root), course, solution, work)
         stages = walk.run()
@@ -301,7 +319,7 @@ def check(root="."):
             lines, level_ok = level_report(walk, stages[lvl], lvl)
             print("\n".join(lines), flush=True)
             ok = ok and level_ok
-        return grade_step(work) and ok
+        return grade_step(os.path.abspath(root), work) and ok
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
