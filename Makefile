@@ -51,19 +51,30 @@ TESTLIBS = $(shell pkg-config --libs cmocka 2>/dev/null)
 REFDEFS  = -DREF_WIDTH=$(REF_WIDTH) -DREF_SPP=$(REF_SPP)
 
 SCENE   ?= scenes/default.scene
+# The lecturer's tree (the student tree has no autograder, hand-in checks or mutants).
+LECTURER = $(wildcard tests/course/gradescope.py)
 
 
-.PHONY: all run check test grader-flags fuzz bench references scenes deps clean assignment assignment-check grade gradescope pictures doc-links estimators \
+.PHONY: all run check test ci gradescope-check mutants grader-flags deps-build deps-check deps-test deps-ci fuzz bench references scenes deps clean assignment assignment-check grade gradescope pictures doc-links estimators \
         handin-references handin-check cross-check
 SHELL = /bin/bash
 
 all: volren
 
-# Installs what is missing with apt-get, or says how (tests/deps.sh).
-deps:
-	@tests/deps.sh $(CC)
+# Installs what a target needs and is missing, with apt-get, or says how
+# (tests/deps.sh): make and make run need the build's libraries alone,
+# make check cmocka too, make test clang, make ci valgrind, zip and unzip.
+deps: deps-ci
+deps-build:
+	@tests/deps.sh $(CC) build
+deps-check:
+	@tests/deps.sh $(CC) build check
+deps-test:
+	@tests/deps.sh $(CC) build check test
+deps-ci:
+	@tests/deps.sh $(CC) build check test ci
 
-volren: volren.c volren.h | deps
+volren: volren.c volren.h | deps-build
 	$(OMP_NOTE)
 	$(CC) $(CFLAGS) -o $@ volren.c $(LDLIBS)
 
@@ -80,14 +91,14 @@ scenes/grids/%.vol: scenes/bake/%.scene volren
 # The cmocka suite, and what every build of it links.
 HIDDEN = $(if $(wildcard tests/hidden/tests.c),-DVR_HIDDEN_TESTS)
 SUITE = $(REFDEFS) $(HIDDEN) -DVR_NO_MAIN -o $@ tests/test_volren.c $(LDLIBS) $(TESTLIBS)
-tests/test_volren: tests/test_volren.c volren.c volren.h $(wildcard tests/hidden/*.c) | deps
+tests/test_volren: tests/test_volren.c volren.c volren.h $(wildcard tests/hidden/*.c) | deps-check
 	$(CC) $(CFLAGS) $(SUITE)
 
 # The suite as the grader runs it (tests/probe.h): each graded test writes
 # the values it computes, at inputs drawn from a seed, for the grader to
 # judge (tests/course/grade.py). No cmocka.
 PROBE = -DVR_PROBE -Wno-unused-variable -Wno-unused-but-set-variable -Wno-unused-function $(REFDEFS) -DVR_NO_MAIN
-tests/probe_volren: tests/test_volren.c tests/probe.h volren.c volren.h $(wildcard tests/hidden/*.c) | deps
+tests/probe_volren: tests/test_volren.c tests/probe.h volren.c volren.h $(wildcard tests/hidden/*.c) | deps-build
 	$(CC) $(CFLAGS) $(PROBE) $(HIDDEN) -o $@ tests/test_volren.c $(LDLIBS)
 
 # The compiler and the flags the grader builds a student's file with, a line each.
@@ -95,33 +106,36 @@ grader-flags:
 	@printf '%s\n' '$(CC)' '$(filter-out -Werror,$(CFLAGS))' '$(LDLIBS)' '$(PROBE)'
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
-tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps
+tests/test_volren_san: tests/test_volren.c volren.c volren.h | deps-check
 	$(CC) $(STD) $(WARN) $(WERROR) -O1 -ffp-contract=off $(OMP) $(SAN) $(PKG) $(SUITE)
 
 # The suite as other students' compilers build it: clang with OpenMP, and
 # $(CC) without OpenMP (as Apple's clang has none), single-threaded.
-tests/test_volren_clang: tests/test_volren.c volren.c volren.h | deps
+tests/test_volren_clang: tests/test_volren.c volren.c volren.h | deps-test
 	clang $(STD) $(WARN) $(WERROR) $(OPT) $(if $(CLANG_OMP),$(CLANG_OMP),$(NO_OMP)) $(PKG) $(SUITE)
-tests/test_volren_serial: tests/test_volren.c volren.c volren.h | deps
+tests/test_volren_serial: tests/test_volren.c volren.c volren.h | deps-check
 	$(CC) $(STD) $(WARN) $(WERROR) $(OPT) $(NO_OMP) $(PKG) $(SUITE)
 
 # valgrind decodes no AVX-512 (nor other code newer than it), so it runs a
 # build of its own for the baseline CPU, whatever NATIVE says.
-tests/volren_valgrind: volren.c volren.h | deps
+tests/volren_valgrind: volren.c volren.h | deps-ci
 	$(CC) $(STD) $(WARN) $(WERROR) -O2 -g -ffp-contract=off $(OMP) $(PKG) -o $@ volren.c $(LDLIBS)
 
 # libFuzzer harnesses of the scene parser and the grid reader (clang; no OpenMP needed).
-tests/fuzz_%: tests/fuzz_%.c volren.c volren.h | deps
+tests/fuzz_%: tests/fuzz_%.c volren.c volren.h | deps-test
 	clang $(STD) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(NO_OMP) $(PKG) \
 	  -DVR_NO_MAIN -o $@ $< $(LDLIBS)
 
 # `make check`: the cmocka suite alone, for iterating (under 30 s on 2
 # cores), less its statistical image regression, which renders every scene
 # 96 times (nine tenths of the suite's CPU time) and runs in make test.
-# One test, or those matching a glob: ./tests/test_volren 'noise_*'.
+# Failures are listed by assignment, the first one's with their messages
+# (tests/check.sh). `make check A=NAME`: exactly the tests of assignment
+# NAME (tests/assignments.txt), its hand-ins too. One test, or those
+# matching a glob: ./tests/test_volren 'noise_*'.
 check: scenes tests/test_volren
-	VR_SKIP_REGRESSION=1 tests/check.sh
-	@echo "make check skipped the statistical image regression; make test runs it, or ./tests/test_volren '*_within_noise' and 'regression_*'"
+	@VR_SKIP_REGRESSION=1 tests/check.sh $(if $(A),-a $(A))
+	$(if $(A),,@echo "make check skipped the statistical image regression; make test runs it, or ./tests/test_volren '*_within_noise' and 'regression_*'")
 
 # `make cross-check`: volren and the suite built for aarch64 by Debian's cross
 # compiler at these flags (without OpenMP), run under qemu-user: every scene
@@ -133,33 +147,47 @@ cross-check: volren scenes
 	STD='$(STD)' WARN='$(WARN) $(WERROR)' OPT='$(filter-out -march=%,$(OPT))' DEFS='$(REFDEFS) $(HIDDEN)' \
 	  CROSS_WORK='$(CROSS_WORK)' tests/cross-check.sh
 
-# `make test`: the suite, the suite under sanitizers, built by clang and
-# without OpenMP, a render under valgrind, the assignment and hand-in
-# checks, the aarch64 cross check, and short runs of both fuzzers
-# (FUZZ_SECONDS each: 60 in CI, 10 elsewhere). The example grids come
-# first: scenes and references use them.
+# `make test` (under 3 minutes on 2 cores): the suite; the suite again
+# under ASan + UBSan, built by clang with OpenMP and built without OpenMP,
+# each less its statistical image regression; the course tool's own tests
+# and the student tree's check for solution lines; the links from docs/ to
+# volren.c and the examples of docs/scene-format.md; FUZZ_SECONDS of each
+# fuzzer (5). The builds go two at a time.
+# `make ci` (the long checks, about 15 minutes; .ci/run runs it after make
+# test): the suite without OpenMP with its image regression, a render
+# under valgrind, the stage walk and the grader's scores, the hand-ins,
+# the aarch64 cross check, the Gradescope autograder against hostile
+# submissions, and a minute of each fuzzer.
 TEST_BUILDS = tests/test_volren tests/test_volren_san tests/test_volren_clang tests/test_volren_serial \
-              tests/volren_valgrind tests/fuzz_scene tests/fuzz_grid
-test: volren scenes $(TEST_BUILDS)
+              tests/fuzz_scene tests/fuzz_grid
+test: | deps-test
+	@$(MAKE) --no-print-directory -j2 volren $(TEST_BUILDS)
+	@$(MAKE) --no-print-directory scenes
 	./tests/test_volren
+	@echo "== the suite again under ASan + UBSan, built by clang with OpenMP, and without OpenMP (less the image regression)"
+	VR_SKIP_REGRESSION=1 ./tests/test_volren_san > /tmp/volren-san.log 2>&1 || { cat /tmp/volren-san.log; exit 1; }
+	VR_SKIP_REGRESSION=1 ./tests/test_volren_clang > /tmp/volren-clang.log 2>&1 || { cat /tmp/volren-clang.log; exit 1; }
+	VR_SKIP_REGRESSION=1 ./tests/test_volren_serial > /tmp/volren-serial.log 2>&1 || { cat /tmp/volren-serial.log; exit 1; }
+	@echo "== the course tool's own tests"
+	python3 tests/course/test_course.py
+	$(if $(LECTURER),@echo "== the student tree holds no line of a solution outside its region")
+	$(if $(LECTURER),python3 tests/course tree /tmp/volren-student-tree --refuse-leaks > /dev/null)
 	@echo "== the links from docs/ to line ranges of volren.c are current"
 	tests/doc-links.sh
 	@echo "== every example of docs/scene-format.md renders"
 	bash tests/doc-examples.sh
-	@echo "== the suite again under ASan + UBSan"
-	./tests/test_volren_san
-	@echo "== the suite built by clang with OpenMP"
-	./tests/test_volren_clang
-	@echo "== the suite built without OpenMP, single-threaded"
-	./tests/test_volren_serial
+	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_SECONDS)
+
+ci: volren scenes tests/test_volren_serial tests/volren_valgrind tests/fuzz_scene tests/fuzz_grid
+	@echo "== the suite without OpenMP, single-threaded, its image regression too"
+	./tests/test_volren_serial > /tmp/volren-serial.log 2>&1 || { cat /tmp/volren-serial.log; exit 1; }
 	@echo "== a small render under valgrind (a baseline build)"
 	valgrind -q --error-exitcode=1 --leak-check=full ./tests/volren_valgrind -q --threads 1 -o /tmp/volren-valgrind.exr tests/valgrind.scene
 	@$(MAKE) --no-print-directory assignment-check
 	@$(MAKE) --no-print-directory handin-check
 	@$(MAKE) --no-print-directory cross-check
-	@echo "== the Gradescope autograder, unpacked as Gradescope does, grades eight submissions"
-	tests/gradescope.sh check
-	@$(MAKE) --no-print-directory fuzz
+	@$(MAKE) --no-print-directory gradescope-check
+	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(CI_FUZZ_SECONDS)
 
 # Compares the shadow-ray estimators (march transmittance quadrature|ratio) on
 # tests/estimators.scene against a ratio-tracking reference; writes
@@ -184,32 +212,49 @@ doc-links:
 LEVEL ?= guided
 FROM  ?= 1
 assignment:
-	tests/assignment.sh tree dist/assignment$(if $(filter full,$(LEVEL)),-full) --level $(LEVEL) --from $(FROM)
+	python3 tests/course tree dist/assignment$(if $(filter full,$(LEVEL)),-full) --level $(LEVEL) --from $(FROM)
 
-# Scores each assignment's tests and hand-ins, each in its own process
-# (tests/grade.sh): a table, and RESULTS (results.json) in Gradescope's
-# format. STUDENT=FILE grades a student's volren.c (its regions put into
-# this one), ONLY="NAME..." only the assignments named.
+# Grades as the autograder does (tests/course/grade.py): in the lecturer's
+# tree, STUDENT=FILE (a student's volren.c; default: the solution), each
+# test run at drawn inputs in the solution's build and in the student's,
+# and judged apart; in a student's tree, that tree's own code against the
+# suite and the public references. A table, and RESULTS (results.json) in
+# Gradescope's format. ONLY="NAME..." grades the assignments named alone.
 RESULTS ?= results.json
-grade: volren scenes
-	@tests/grade.sh $(if $(STUDENT),--student "$(STUDENT)") $(if $(ONLY),--only "$(ONLY)") --results $(RESULTS)
+grade:
+	@python3 tests/course grade $(if $(STUDENT),--student "$(STUDENT)") $(if $(ONLY),--only $(ONLY)) --results $(RESULTS)
 
 # The Gradescope autograder in dist/gradescope.zip (docs/assignments.md,
 # "Gradescope"): ONLY="NAME..." the assignments one upload grades (one
 # Gradescope assignment per homework; default all), BUDGET its seconds
 # (480, under Gradescope's 10 minutes), HIDDEN_VISIBILITY what students see
-# of the hidden tests (after_published).
-gradescope: | deps
-	tests/gradescope.sh zip dist/gradescope.zip $(if $(ONLY),--only "$(ONLY)") $(if $(BUDGET),--budget $(BUDGET)) \
-	  $(if $(HIDDEN_VISIBILITY),--hidden-visibility $(HIDDEN_VISIBILITY))
+# of the hidden tests (after_published), EARLIER=own to grade the
+# assignments before the first graded with the student's own code, not
+# the lecturer's released solutions.
+gradescope: | deps-ci
+	python3 tests/course gradescope zip dist/gradescope.zip $(if $(ONLY),--only $(ONLY)) $(if $(BUDGET),--budget $(BUDGET)) \
+	  $(if $(HIDDEN_VISIBILITY),--hidden-visibility $(HIDDEN_VISIBILITY)) $(if $(EARLIER),--earlier $(EARLIER))
+
+# The autograder unpacked in a copy of Gradescope's layout, set up, and run
+# on hostile submissions (tests/course/hostile.py): each gets its honest
+# score, in its budget, with a valid results.json. Needs root (as
+# Gradescope has); about 10 minutes on 2 cores.
+gradescope-check: | deps-ci
+	$(if $(LECTURER),python3 tests/course gradescope check,@echo "gradescope-check: the lecturer's tree alone has the autograder")
+
+# Wrong solutions the tests must catch (docs/assignments.md): A=NAME those
+# of one assignment (or path, majorant), LEVEL=full those of the full level.
+mutants:
+	$(if $(LECTURER),python3 tests/course mutants --level $(LEVEL) $(A),@echo "mutants: a check of the lecturer's tree")
 
 # Every stage at both levels builds without warnings, passes the tests of
 # the assignments solved and fails each test of the next one; the solution
 # re-inserted into the student's file is volren.c again.
 assignment-check: volren tests/test_volren
-	tests/assignment.sh check
+	python3 tests/course stages
 
-FUZZ_SECONDS ?= $(if $(CI),60,10)
+FUZZ_SECONDS    ?= 5
+CI_FUZZ_SECONDS ?= 60
 FUZZ_WORK    ?= /tmp/volren-fuzz
 
 # Fuzzes the scene parser and the grid reader for FUZZ_SECONDS each, from
@@ -254,10 +299,11 @@ handin-references: volren scenes
 # it, must pass against its reference (a few seconds).
 HANDIN_SEED ?= 4242
 handin-check: volren scenes
-	@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z"
-	tests/handin.sh check $(HANDIN_SEED)
-	@echo "== and renders so in the student trees of its stage, at both levels"
-	tests/handin.sh stages
+	$(if $(LECTURER),,@echo "handin-check: a check of the lecturer's tree (make check A=NAME checks your hand-ins)")
+	$(if $(LECTURER),@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z")
+	$(if $(LECTURER),python3 tests/course handin check $(HANDIN_SEED))
+	$(if $(LECTURER),@echo "== and renders so in the student trees of its stage, at both levels")
+	$(if $(LECTURER),python3 tests/course handin stages)
 
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md and the README's pictures to
@@ -266,12 +312,12 @@ bench: volren scenes tests/bench_lookup tests/volren_native
 	OPT='$(OPT) $(OMP)' tests/bench.sh docs/performance.md
 
 # For make bench's portable-against-native row: the build of make NATIVE=1.
-tests/volren_native: volren.c volren.h | deps
+tests/volren_native: volren.c volren.h | deps-build
 	$(CC) $(STD) $(WARN) $(WERROR) -O3 -march=native -ffp-contract=off $(OMP) $(PKG) -o $@ volren.c $(LDLIBS)
 
-tests/bench_lookup: tests/bench_lookup.c volren.c volren.h | deps
+tests/bench_lookup: tests/bench_lookup.c volren.c volren.h | deps-build
 	$(CC) $(CFLAGS) -DVR_NO_MAIN -o $@ tests/bench_lookup.c $(LDLIBS)
 
 clean:
-	rm -f volren $(TEST_BUILDS) tests/bench_lookup tests/volren_native *.png *.exr
+	rm -f volren $(TEST_BUILDS) tests/probe_volren tests/volren_valgrind tests/bench_lookup tests/volren_native *.png *.exr
 	rm -rf scenes/grids

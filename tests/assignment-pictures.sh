@@ -2,7 +2,7 @@
 # tests/assignment-pictures.sh - the stub and solved pictures of the
 # assignment pages (docs/assignments/N-NAME.md). For each assignment k with
 # a picture it builds volren at stage k - 1 (assignments 1..k-1 solved, k on
-# stubs: `tests/assignment.sh tree DIR --from k`) and at stage k (`--from
+# stubs: `python3 tests/course tree DIR --from k`) and at stage k (`--from
 # k + 1`, or the repository itself for the last one), renders one scene
 # with each, small, and writes docs/images/assignments/N-NAME-stub.png and
 # N-NAME-solved.png. Assignment 3 (phase) has no picture of its own: its
@@ -35,8 +35,8 @@ WIDTH=240
 work=$(mktemp -d "${TMPDIR:-/tmp}/volren-assignment-pictures.XXXXXX")
 trap 'rm -rf "$work"' EXIT
 
-# the assignments in the course's order, as tests/assignment.sh reads them
-mapfile -t names < <(awk '!/^#/ && NF && !seen[$1]++ { print $1 }' tests/assignments.txt)
+# the assignments in the course's order
+mapfile -t names < <(python3 tests/course list --public)
 n=${#names[@]}
 
 # stage K: prints the path of a volren binary of stage K, built once
@@ -47,7 +47,7 @@ stage() {
         return
     fi
     if [ ! -x "$dir/volren" ]; then
-        tests/assignment.sh tree "$dir" --level "$level" --from $((k + 1)) >&2
+        python3 tests/course tree "$dir" --level "$level" --from $((k + 1)) >&2
         make -s -C "$dir" volren >&2
     fi
     echo "$dir/volren"

@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
-# make deps: checks what the build and the tests need, and installs what is
-# missing with apt-get (Debian, Ubuntu) as root or with sudo. Elsewhere it
-# installs nothing: it prints one line naming what is missing and the
-# command that installs it on this system (Homebrew, dnf, pacman), and fails.
+# make deps: checks what a target needs, and installs what is missing with
+# apt-get (Debian, Ubuntu) as root or with sudo. Elsewhere it installs
+# nothing: it prints one line naming what is missing and the command that
+# installs it on this system (Homebrew, dnf, pacman), and fails.
 #
-# Usage: tests/deps.sh [CC]. Needs, each checked as the build will use it:
-#   pkg-config, OpenEXR and cmocka   pkg-config modules (OpenEXR 3.1 or newer)
-#   stb_image_write.h                pkg-config module stb, else the header in
-#                                    an include directory (see STB_DIRS below)
-#   valgrind, clang with OpenMP      for make test (clang also runs libFuzzer)
-#   zip, unzip, jq                   for make gradescope and its check in make test
+# Usage: tests/deps.sh CC GROUP...; each target of the Makefile names the
+# groups it uses, so that make and make run need the build's alone:
+#   build   pkg-config, OpenEXR (3.1 or newer), stb_image_write.h (the pkg-config
+#           module stb, else the header in an include directory, STB_DIRS below)
+#   check   cmocka (make check)
+#   test    clang with OpenMP, which also runs libFuzzer (make test)
+#   ci      valgrind, zip and unzip (the Gradescope zip and its check): make ci
 set -uo pipefail
 cc=${1:-cc}
+shift || true
+groups=${*:-build check test ci}
 
 # name  Debian  Homebrew  Fedora  Arch: one package per system, "-" where the
 # system has none ("clang-omp" is clang's OpenMP runtime).
@@ -25,8 +28,12 @@ clang       clang           llvm        clang                clang
 clang-omp   libomp-dev      libomp      libomp-devel         openmp
 zip         zip             zip         zip                  zip
 unzip       unzip           unzip       unzip                unzip
-jq          jq              jq          jq                   jq
 "
+# the names of each group
+group_build="pkg-config openexr stb"
+group_check="cmocka"
+group_test="clang clang-omp"
+group_ci="valgrind zip unzip"
 # The include directories searched for stb_image_write.h without pkg-config
 # (the Makefile searches the same ones).
 STB_DIRS="/usr/include /usr/local/include /opt/homebrew/include"
@@ -57,7 +64,7 @@ has() {
     openexr) pkg-config --atleast-version=$EXR_MIN OpenEXR 2>/dev/null ;;
     cmocka) pkg-config --exists cmocka 2>/dev/null ;;
     stb) has_stb ;;
-    valgrind|zip|unzip|jq) command -v "$1" >/dev/null ;;
+    valgrind|zip|unzip) command -v "$1" >/dev/null ;;
     clang) command -v clang >/dev/null ;;
     clang-omp) command -v clang >/dev/null && clang_has_openmp ;;  # missing with clang: apt-get installs both at once
     esac
@@ -70,7 +77,15 @@ packages() {
 check() {
     missing=""
     local name
-    for name in $(awk 'NF { print $1 }' <<<"$table"); do has "$name" || missing="$missing $name"; done
+    local group names=""
+    for group in $groups; do
+        case $group in
+        build) names="$names $group_build" ;; check) names="$names $group_check" ;;
+        test) names="$names $group_test" ;; ci) names="$names $group_ci" ;;
+        *) echo "tests/deps.sh: no group '$group' (build, check, test, ci)" >&2; exit 2 ;;
+        esac
+    done
+    for name in $names; do has "$name" || missing="$missing $name"; done
     # valgrind does not run on macOS: make test skips it there
     [ "$(uname -s)" = Darwin ] && missing=${missing/ valgrind/}
     [ -z "$missing" ]

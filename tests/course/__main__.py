@@ -17,7 +17,7 @@ from assignments import CourseError  # noqa: E402
 
 # Each module adds its commands: add_commands(subparsers); each command's
 # function is set as the parser's default "run" and gets the parsed args.
-MODULES = ["regions", "stages", "grade", "gradescope", "handin", "mutants"]
+MODULES = ["assignments", "regions", "stages", "grade", "gradescope", "handin", "mutants"]
 
 
 def main(argv=None):

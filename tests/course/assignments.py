@@ -92,3 +92,21 @@ def load(root=".", hidden=True):
         if t.hidden and t.assignment not in public:
             raise CourseError("%s: the hidden test %s names no assignment of %s" % (HIDDEN_LIST, t.name, LIST))
     return course
+
+
+def run_list(args):
+    course = load(".", hidden=not args.public)
+    for a in course.assignments:
+        if args.tests:
+            for t in course.tests_of(a):
+                print(a, t.points, t.name)
+        else:
+            print(a)
+    return 0
+
+
+def add_commands(subparsers):
+    p = subparsers.add_parser("list", help="the assignments in the course's order (--tests: each one's tests and points)")
+    p.add_argument("--tests", action="store_true", help="a line a test: ASSIGNMENT POINTS TEST")
+    p.add_argument("--public", action="store_true", help="without the lecturer's hidden tests")
+    p.set_defaults(run=run_list)

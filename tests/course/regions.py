@@ -17,8 +17,8 @@ name of the region's function ("== FUNCTION", or "== FUNCTION (full)").
 
 Every function here but tree() takes and returns text (str): read files
 with read() and write them with write(), which keep their bytes as they
-are (no newline translation; undecodable bytes survive), so that the
-output is the same, byte for byte, as the awk of tests/assignment.sh."""
+are (no newline translation; undecodable bytes survive): a region taken
+from one file into another keeps its bytes."""
 
 import glob
 import os
@@ -36,8 +36,7 @@ REGIONS_DIR = os.path.join("tests", "regions")
 # The lecturer's files, which stay out of the student tree (a path, or a
 # folder and all below it; those missing are fine).
 LECTURER_ONLY = ["tests/hidden", "tests/gradescope", "tests/course/hostile.py", "tests/course/gradescope.py",
-                 "tests/course/handin.py", "tests/course/mutants.py", "tests/assignment.sh", "tests/grade.sh",
-                 "tests/gradescope.sh", "tests/handin.sh", "tests/mutants.sh"]
+                 "tests/course/handin.py", "tests/course/mutants.py"]
 
 LEVELS = ("guided", "full")
 

@@ -170,7 +170,7 @@ class Stage:
         shutil.rmtree(self.folder, ignore_errors=True)
 
     def report(self):
-        """The stage's lines, as tests/assignment.sh check prints them, and
+        """The stage's lines, as the walk prints them, and
         whether it behaved."""
         lines, ok, lvl, k = [], True, self.lvl, self.k
         if self.build_log:

@@ -100,6 +100,8 @@ class Builds(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
         cls.solution = regions.read(os.path.join(ROOT, "volren.c"))
+        if regions.level_of(cls.solution) != "both":
+            raise unittest.SkipTest("a student tree: volren.c holds no solutions")
         cls.guided = regions.level(cls.solution, "guided")
         cls.stubs = regions.stub(cls.guided)
 
@@ -122,7 +124,8 @@ class Builds(unittest.TestCase):
         self.assertGreater(len(mapped), len(own) // 2)
 
     def test_the_build_takes_solutions_and_stubs_as_asked(self):
-        line = "    for (k = 0; k < m->n; k++) e = add(e, scale(m->medium[k]->emission, d[k]));"
+        emission = next(r for r in regions.regions_of(self.guided) if r.name == "emission")
+        line = next(l for l in emission.lines if regions.solution_lines(emission)[0] in l)
         self.assertNotIn(line, self.stubs)
         self.assertIn(line, grade.compose(self.stubs, self.guided, {"emission": "solution"}))
         self.assertNotIn(line, grade.compose(self.guided, self.guided, {"emission": "stub"}))
@@ -149,6 +152,7 @@ class Builds(unittest.TestCase):
 class Containment(unittest.TestCase):
     def setUp(self):
         self.work = tempfile.mkdtemp(prefix="volren-course-test.")
+        os.chmod(self.work, 0o711)
         user = None
         if os.geteuid() == 0:
             try:
