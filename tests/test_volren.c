@@ -662,30 +662,35 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
                            "light point position 0.3 3 0.2 intensity 10 20 30\n"
                            "light point position -2 -0.5 1 intensity 5 5 5\n"
                            "light point position 0.25 1.125 0.0625 intensity 0.5 0.5 0.5\n"
+                           "light point position 0.25 0.125 0.0625 intensity 2e-8 3e-8 4e-8\n"
                            "light point position 0.25 0.125 0.0625 intensity 7 7 7\n"
                            "medium a sigma_a 0.2 0.2 0.2 sigma_s 0.5 0.6 0.7 g 0.6\n"
                            "medium b sigma_a 0.1 0.1 0.1 sigma_s 0.3 0.3 0.3 g -0.3\n"
                            "sphere center 0 0 0 radius 1 medium a\n"
                            "sphere center 0.5 0 0 radius 1 medium b\n");
-    /* the third light 1 above x; the fourth at x itself, where it has no
-       direction and adds nothing */
+    /* the third light 1 above x; the fourth nearer to x than
+       LIGHT_MIN_DISTANCE, where r is that distance; the fifth at x itself,
+       where it has no direction and adds nothing */
     vr_vec3 x = v3(0.25, 0.125, 0.0625), w_camera = v3(-1, 0, 0), expected = v3s(0);
-    wrong_solution wrong[3] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
+    wrong_solution wrong[4] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
                                {{0, 0, 0}, "the sign of g flipped, or cos_theta taken as dot(w_light, -w_camera)"},
-                               {{0, 0, 0}, "sigma_s of each medium without its density d_k"}};
+                               {{0, 0, 0}, "sigma_s of each medium without its density d_k"},
+                               {{0, 0, 0}, "r not clamped: a light nearer than LIGHT_MIN_DISTANCE counts as at that distance"}};
     double d[2] = {0.7, 1.3};
     rng rnd = rng_for_pixel(0, 0);
     march m;
     int i;
     (void)state;
+    s->lights[3].position = add(x, v3(0, 0.5 * LIGHT_MIN_DISTANCE, 0));
     march_begin(&m, ctx(s), ray_of(-5, 0.125, 0.0625, 1, 0, 0), 0, INFINITY, 0.1, 0.5, 0);
     do assert_true(march_next(&m));
     while (m.n < 2);  /* the span where both media are */
     for (i = 0; i < s->n_lights - 1; i++) {
         vr_vec3 to_light = sub(s->lights[i].position, x), w_light = normalize(to_light), f = v3s(0);
-        double r2 = dot(to_light, to_light);
+        double r2 = max2(dot(to_light, to_light), LIGHT_MIN_DISTANCE * LIGHT_MIN_DISTANCE);
         vr_vec3 tau = add(scale(v3(0.7, 0.8, 0.9), chord_to_exit(x, w_light, v3(0, 0, 0), 1)),
                           scale(v3s(0.4), chord_to_exit(x, w_light, v3(0.5, 0, 0), 1)));
+        if (i == 3) tau = scale(v3(1.1, 1.2, 1.3), length(to_light));  /* the fourth light is inside both */
         f = add(scale(v3(0.5, 0.6, 0.7), d[0] * hg_reference(0.6, dot(w_camera, w_light))),
                 scale(v3(0.3, 0.3, 0.3), d[1] * hg_reference(-0.3, dot(w_camera, w_light))));
         expected = add(expected, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
@@ -696,6 +701,10 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         f = add(scale(v3(0.5, 0.6, 0.7), hg_reference(0.6, dot(w_camera, w_light))),
                 scale(v3(0.3, 0.3, 0.3), hg_reference(-0.3, dot(w_camera, w_light))));
         wrong[2].value = add(wrong[2].value, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
+        f = add(scale(v3(0.5, 0.6, 0.7), d[0] * hg_reference(0.6, dot(w_camera, w_light))),
+                scale(v3(0.3, 0.3, 0.3), d[1] * hg_reference(-0.3, dot(w_camera, w_light))));
+        wrong[3].value = add(wrong[3].value, mul(f, mul(scale(s->lights[i].intensity, 1 / dot(to_light, to_light)),
+                                                        exp_neg(tau))));
     }
     assert_true(min3(expected) > 0.01);
     /* and the shadow rays march: with jitter off, the midpoint of each step */
@@ -708,6 +717,25 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         ray r = {x, scale(to_light, 1 / dist)};
         assert_rgb_near(shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist),
                         exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5)), 1e-12);
+    }
+    {
+        /* and with jitter on, each shadow ray draws its own offset xi: T
+           differs from one ray to the next */
+        vr_vec3 to_light = sub(s->lights[0].position, x);
+        double dist = length(to_light), first = 0;
+        int k, differ = 0, shadow_rays_draw_their_own_offset;
+        render_context *c = ctx_rr(s, &rnd, 1);
+        roulette_weight(c, 0);  /* no roulette: its T would differ anyway */
+        s->march.jitter = 1;
+        for (k = 0; k < 16; k++) {
+            double T = shadow_transmittance(c, x, scale(to_light, 1 / dist), dist).x;
+            if (k == 0) first = T;
+            else differ += T != first;
+        }
+        shadow_rays_draw_their_own_offset = differ >= 8;
+        check_noisy(shadow_rays_draw_their_own_offset, "T_shadow is the same for %d of 15 shadow rays with jitter on:"
+                    " each shadow ray draws its own offset xi (rng_uniform(ctx->rnd)), not a fixed one", 15 - differ);
+        assert_true(shadow_rays_draw_their_own_offset);
     }
     s->media[1].density.kind = VR_DENSITY_CONSTANT;
     s->march.jitter = 1;
@@ -810,6 +838,20 @@ static void radiance_should_add_attenuated_background(void **state)
     vr_scene_free(s);
 }
 
+/* The midpoint rule along noise_scene's chord, t in [4, 6], its steps laid
+   out as the march lays them (step_count, step_length): the test's own
+   sum, not optical_depth()'s. */
+static double noise_tau_midpoint(const vr_scene *s, double dt)
+{
+    double step = dt, sum = 0;
+    long j, n = step_count(2.0, &step);
+    for (j = 0; j < n; j++) {
+        double dz = step_length(j, n, 2.0, step), t = 4 + (double)j * step + 0.5 * dz;
+        sum += 2 * density_at(NULL, &s->media[0], &s->objects[0], v3(t - 5, 0, 0)) * dz;
+    }
+    return sum;
+}
+
 static void jitter_off_should_use_the_midpoint(void **state)
 {
     vr_scene *s = scene_of(noise_scene);
@@ -822,7 +864,7 @@ static void jitter_off_should_use_the_midpoint(void **state)
     march_camera_ray(ctx_rr(s, &b, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T2);
     assert_true(T1.T_camera.x == T2.T_camera.x);  /* no random numbers involved */
     assert_true(T1.T_camera.x < 0.5);
-    assert_near(T1.T_camera.x, exp(-noise_tau(s, 0.3, 0.5)), 1e-14);
+    assert_near(T1.T_camera.x, exp(-noise_tau_midpoint(s, 0.3)), 1e-12);
     vr_scene_free(s);
 }
 
