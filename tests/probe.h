@@ -25,6 +25,9 @@
        I 0 VALUE LABEL        an integer or a truth value: equal passes
        S SE VALUE LABEL       a mean of SE standard error: a z-test passes
        C EXPECTED COUNT LABEL a histogram's bin: a chi-square test passes
+       W TOL VALUE MISTAKE    what a known wrong solution computes for the
+                              value before it (a channel a line): where
+                              yours is that, the grader names the mistake
        F 0 0 LABEL            fail_msg(): the test failed here
        end COUNT              the test ran to its end, COUNT values */
 #ifndef VR_PROBE_H
@@ -49,7 +52,8 @@ static uint64_t probe_state; /* drawn()'s stream */
 static int     probe_on;     /* a test is being probed */
 
 /* The label is the test's own expression, as the solution's build wrote it:
-   spaces and control bytes made underscores, so that a line stays one. */
+   spaces made '~' and control bytes '?', so that a line stays one line of
+   four words. */
 static void probe_line(char kind, double tol, double value, const char *label)
 {
     char text[120];
@@ -58,7 +62,8 @@ static void probe_line(char kind, double tol, double value, const char *label)
     memcpy(text, label ? label : "", n);
     text[n] = '\0';
     for (i = 0; text[i]; i++)
-        if ((unsigned char)text[i] <= ' ' || (unsigned char)text[i] >= 127) text[i] = '_';
+        if (text[i] == ' ') text[i] = '~';
+        else if ((unsigned char)text[i] < ' ' || (unsigned char)text[i] >= 127) text[i] = '?';
     fprintf(probe_out, "%c %.17g %.17g %s\n", kind, tol, value, text[0] ? text : "-");
     fflush(probe_out);
     probe_count++;

@@ -11,6 +11,10 @@ tests/probe.h, a line a value:
     C EXPECTED COUNT LABEL a histogram's bin, a run of them with one label
                            a histogram: a chi-square test of the student's
                            counts against the solution's expected counts
+    W TOL VALUE MISTAKE    what a known wrong solution computes for the
+                           value (a channel a line) before it: no verdict,
+                           but where the student's values are those, the
+                           message names the mistake
     F 0 0 LABEL            the test failed there (fail_msg)
     end COUNT              the test ran to its end
 
@@ -22,7 +26,7 @@ and only the solution's labels are ever shown."""
 import math
 from dataclasses import dataclass
 
-KINDS = "NRISCF"
+KINDS = "NRISCFW"
 MAX_VALUES = 200000  # more values than any test writes: the rest is not read
 Z_LIMIT = 4.5        # a z-test's bound: a right answer exceeds it once in 150,000 tests
 CHI_ALPHA = 1e-4     # a chi-square test's false alarm rate
@@ -157,8 +161,45 @@ class Verdict:
     message: str = ""
 
 
+def label(v):
+    return v.label.replace("~", " ")
+
+
 def value_place(i, n, v):
-    return "value %d of %d (%s)" % (i + 1, n, v.label)
+    return "value %d of %d (%s)" % (i + 1, n, label(v))
+
+
+def values_and_mistakes(values):
+    """The values without their W lines, and for each value's index the
+    known wrong solutions of its group: [(mistake, [values], group)], the
+    group being the values (as many as the W lines of one mistake) before."""
+    kept, mistakes = [], {}
+    i = 0
+    while i < len(values):
+        v = values[i]
+        if v.kind != "W":
+            kept.append(v)
+            i += 1
+            continue
+        j = i
+        while j < len(values) and values[j].kind == "W" and values[j].label == v.label:
+            j += 1
+        group = list(range(max(0, len(kept) - (j - i)), len(kept)))
+        for k in group:
+            mistakes.setdefault(k, []).append((label(v), [w.value for w in values[i:j]], group))
+        i = j
+    return kept, mistakes
+
+
+def named_mistake(mistakes, i, got):
+    """The mistake whose wrong values the student's values of i's group are."""
+    for mistake, wrong, group in mistakes.get(i, []):
+        if len(wrong) != len(group) or group[-1] >= len(got):
+            continue
+        mine = [got[k].value for k in group]
+        if all(abs(m - w) <= 1e-9 * max(1.0, abs(w)) for m, w in zip(mine, wrong)):
+            return mistake
+    return None
 
 
 def judge(solution, student, why_stopped=None):
@@ -168,7 +209,8 @@ def judge(solution, student, why_stopped=None):
     if solution.problem or not solution.ended:
         raise RuntimeError("the solution's probe of %s did not run to its end (%s)"
                            % (solution.name, solution.problem or "no end line"))
-    want, got = solution.values, student.values
+    want, mistakes = values_and_mistakes(solution.values)
+    got, _ = values_and_mistakes(student.values)
     n = len(want)
     if student.name and student.name != solution.name:
         return Verdict(False, "the test run was not %s" % solution.name)
@@ -188,19 +230,19 @@ def judge(solution, student, why_stopped=None):
             while j < n and want[j].kind == "C" and want[j].label == w.label:
                 j += 1
             if len(got) < j or any(v.kind != "C" for v in got[i:j]):
-                return Verdict(False, "the histogram of %s has not its %d bins" % (w.label, j - i))
+                return Verdict(False, "the histogram of %s has not its %d bins" % (label(w), j - i))
             expected = [v.a for v in want[i:j]]
             observed = [v.value for v in got[i:j]]
             if any(not math.isfinite(o) or o < 0 for o in observed):
-                return Verdict(False, "the histogram of %s holds a count that is not a count" % w.label)
+                return Verdict(False, "the histogram of %s holds a count that is not a count" % label(w))
             drawn, wanted = sum(observed), sum(v.value for v in want[i:j])
             if drawn != wanted:
                 return Verdict(False, "the histogram of %s counts %s samples, where the test draws %s"
-                               % (w.label, shown(drawn), shown(wanted)))
+                               % (label(w), shown(drawn), shown(wanted)))
             statistic, dof, p = chi_square(expected, observed)
             if p < CHI_ALPHA:
                 return Verdict(False, "the samples of %s do not follow the pdf: chi-square %.1f for %d degrees of "
-                               "freedom (p = %.2g, below %g)" % (w.label, statistic, dof, p, CHI_ALPHA))
+                               "freedom (p = %.2g, below %g)" % (label(w), statistic, dof, p, CHI_ALPHA))
             i = j
             continue
         failed = None
@@ -221,6 +263,9 @@ def judge(solution, student, why_stopped=None):
         elif w.kind == "F":
             raise RuntimeError("the solution's probe of %s failed at value %d" % (solution.name, i + 1))
         if failed:
+            mistake = named_mistake(mistakes, i, got)
+            if mistake:
+                failed += ": probably %s" % mistake
             return Verdict(False, "%s: %s" % (value_place(i, n, w), failed))
         i += 1
     if len(got) > n:

@@ -59,6 +59,18 @@ class Judge(unittest.TestCase):
                      b"probe t\nN 0.1 1\nend 1\n"):
             self.assertFalse(judge.judge(want, judge.parse(data)).passed, data)
 
+    def test_a_known_wrong_solution_is_named(self):
+        want = probe("I 0 1 a", "R 1e-9 1 S", "R 1e-9 2 S", "R 1e-9 3 S",
+                     "W 1e-9 4 no~1/r^2", "W 1e-9 5 no~1/r^2", "W 1e-9 6 no~1/r^2",
+                     "W 1e-9 7 sign~of~g", "W 1e-9 8 sign~of~g", "W 1e-9 9 sign~of~g")
+        theirs = lambda *v: probe("I 0 1 a", *["R 1e-9 %g S" % x for x in v])
+        self.assertTrue(judge.judge(want, theirs(1, 2, 3)).passed)
+        self.assertIn("probably sign of g", judge.judge(want, theirs(7, 8, 9)).message)
+        self.assertIn("probably no 1/r^2", judge.judge(want, theirs(4, 5, 6)).message)
+        other = judge.judge(want, theirs(4, 5, 7)).message
+        self.assertNotIn("probably", other)
+        self.assertIn("value 2 of 4 (S)", other)
+
     def test_nan_passes_only_where_the_solution_is_nan(self):
         self.assertFalse(judge.judge(probe("N 1 1 a"), probe("N 1 nan a")).passed)
         self.assertTrue(judge.judge(probe("N 1 nan a"), probe("N 1 nan a")).passed)
