@@ -170,8 +170,10 @@ test: | deps-test
 	VR_SKIP_REGRESSION=1 ./tests/test_volren_serial > /tmp/volren-serial.log 2>&1 || { cat /tmp/volren-serial.log; exit 1; }
 	@echo "== the course tool's own tests"
 	python3 tests/course/test_course.py
-	$(if $(LECTURER),@echo "== the student tree holds no line of a solution outside its region")
-	$(if $(LECTURER),python3 tests/course tree /tmp/volren-student-tree --refuse-leaks > /dev/null)
+ifneq ($(LECTURER),)
+	@echo "== the student tree holds no line of a solution outside its region"
+	python3 tests/course tree /tmp/volren-student-tree --refuse-leaks > /dev/null
+endif
 	@echo "== the links from docs/ to line ranges of volren.c are current"
 	tests/doc-links.sh
 	@echo "== every example of docs/scene-format.md renders"
@@ -231,21 +233,30 @@ grade:
 # of the hidden tests (after_published), EARLIER=own to grade the
 # assignments before the first graded with the student's own code, not
 # the lecturer's released solutions.
-gradescope: | deps-ci
+gradescope:
+	@tests/deps.sh $(CC) zip
 	python3 tests/course gradescope zip dist/gradescope.zip $(if $(ONLY),--only $(ONLY)) $(if $(BUDGET),--budget $(BUDGET)) \
 	  $(if $(HIDDEN_VISIBILITY),--hidden-visibility $(HIDDEN_VISIBILITY)) $(if $(EARLIER),--earlier $(EARLIER))
 
 # The autograder unpacked in a copy of Gradescope's layout, set up, and run
 # on hostile submissions (tests/course/hostile.py): each gets its honest
 # score, in its budget, with a valid results.json. Needs root (as
-# Gradescope has); about 10 minutes on 2 cores.
+# Gradescope has); about 5 minutes on 2 cores.
 gradescope-check: | deps-ci
-	$(if $(LECTURER),python3 tests/course gradescope check,@echo "gradescope-check: the lecturer's tree alone has the autograder")
+ifneq ($(LECTURER),)
+	python3 tests/course gradescope check
+else
+	@echo "gradescope-check: the lecturer's tree alone has the autograder"
+endif
 
 # Wrong solutions the tests must catch (docs/assignments.md): A=NAME those
 # of one assignment (or path, majorant), LEVEL=full those of the full level.
 mutants:
-	$(if $(LECTURER),python3 tests/course mutants --level $(LEVEL) $(A),@echo "mutants: a check of the lecturer's tree")
+ifneq ($(LECTURER),)
+	python3 tests/course mutants --level $(LEVEL) $(A)
+else
+	@echo "mutants: a check of the lecturer's tree"
+endif
 
 # Every stage at both levels builds without warnings, passes the tests of
 # the assignments solved and fails each test of the next one; the solution
@@ -299,11 +310,14 @@ handin-references: volren scenes
 # it, must pass against its reference (a few seconds).
 HANDIN_SEED ?= 4242
 handin-check: volren scenes
-	$(if $(LECTURER),,@echo "handin-check: a check of the lecturer's tree (make check A=NAME checks your hand-ins)")
-	$(if $(LECTURER),@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z")
-	$(if $(LECTURER),python3 tests/course handin check $(HANDIN_SEED))
-	$(if $(LECTURER),@echo "== and renders so in the student trees of its stage, at both levels")
-	$(if $(LECTURER),python3 tests/course handin stages)
+ifneq ($(LECTURER),)
+	@echo "== each hand-in scene, rendered with seed $(HANDIN_SEED), passes volren diff --z"
+	python3 tests/course handin check $(HANDIN_SEED)
+	@echo "== and renders so in the student trees of its stage, at both levels"
+	python3 tests/course handin stages $(HANDIN_SEED)
+else
+	@echo "handin-check: a check of the lecturer's tree (make check A=NAME checks your hand-ins)"
+endif
 
 # Renders the fixed benchmarks (tests/bench) and every example scene, and
 # writes the tables to docs/performance.md and the README's pictures to

@@ -9,7 +9,9 @@
 #   build   pkg-config, OpenEXR (3.1 or newer), stb_image_write.h (the pkg-config
 #           module stb, else the header in an include directory, STB_DIRS below)
 #   check   cmocka (make check)
-#   test    clang with OpenMP, which also runs libFuzzer (make test)
+#   test    clang with OpenMP, which also runs libFuzzer, and Python 3 (the
+#           course tool's tests): make test
+#   zip     zip (make gradescope)
 #   ci      valgrind, zip and unzip (the Gradescope zip and its check): make ci
 set -uo pipefail
 cc=${1:-cc}
@@ -28,11 +30,13 @@ clang       clang           llvm        clang                clang
 clang-omp   libomp-dev      libomp      libomp-devel         openmp
 zip         zip             zip         zip                  zip
 unzip       unzip           unzip       unzip                unzip
+python3     python3         python3     python3              python
 "
 # the names of each group
 group_build="pkg-config openexr stb"
 group_check="cmocka"
-group_test="clang clang-omp"
+group_test="clang clang-omp python3"
+group_zip="zip"
 group_ci="valgrind zip unzip"
 # The include directories searched for stb_image_write.h without pkg-config
 # (the Makefile searches the same ones).
@@ -64,7 +68,7 @@ has() {
     openexr) pkg-config --atleast-version=$EXR_MIN OpenEXR 2>/dev/null ;;
     cmocka) pkg-config --exists cmocka 2>/dev/null ;;
     stb) has_stb ;;
-    valgrind|zip|unzip) command -v "$1" >/dev/null ;;
+    valgrind|zip|unzip|python3) command -v "$1" >/dev/null ;;
     clang) command -v clang >/dev/null ;;
     clang-omp) command -v clang >/dev/null && clang_has_openmp ;;  # missing with clang: apt-get installs both at once
     esac
@@ -81,8 +85,8 @@ check() {
     for group in $groups; do
         case $group in
         build) names="$names $group_build" ;; check) names="$names $group_check" ;;
-        test) names="$names $group_test" ;; ci) names="$names $group_ci" ;;
-        *) echo "tests/deps.sh: no group '$group' (build, check, test, ci)" >&2; exit 2 ;;
+        test) names="$names $group_test" ;; zip) names="$names $group_zip" ;; ci) names="$names $group_ci" ;;
+        *) echo "tests/deps.sh: no group '$group' (build, check, test, zip, ci)" >&2; exit 2 ;;
         esac
     done
     for name in $names; do has "$name" || missing="$missing $name"; done

@@ -1,6 +1,7 @@
 # CI for forks: the README's commands on the systems students build on.
-# The project's own CI is .ci/run (make test) on Debian 12, x86-64; the
-# first job runs it too, in a Debian 12 container, make cross-check and all.
+# The project's own CI is .ci/run (make test, then the long checks of
+# make ci) on Debian 12, x86-64; the first job runs it too, in a Debian 12
+# container, the cross check and the Gradescope check and all.
 # Each job also renders three scenes, and the last job compares them bit for
 # bit across the systems.
 name: ci
@@ -23,7 +24,7 @@ jobs:
       - name: What the Makefile does not install itself (make, a compiler, git)
         run: apt-get update -qq && apt-get install -y -qq make gcc git ca-certificates
       - uses: actions/checkout@v4
-      - name: make test, as .ci/run runs it (make deps installs the rest with apt-get)
+      - name: make test and make ci, as .ci/run runs them (the Makefile installs the rest with apt-get)
         run: bash .ci/run
       - name: Renders to compare across systems
         run: tests/ci-renders.sh renders
@@ -40,7 +41,7 @@ jobs:
       - uses: actions/checkout@v4
       - name: make run (make deps installs what is missing with sudo apt-get)
         run: make run
-      - name: make test (its cross check says in one line why it skips on Ubuntu)
+      - name: make test
         run: make test
       - name: Renders to compare across systems
         run: tests/ci-renders.sh renders
@@ -57,7 +58,7 @@ jobs:
       - uses: actions/checkout@v4
       - name: make run (make deps installs what is missing with sudo apt-get)
         run: make run
-      - name: make test (natively on aarch64; its cross check skips here)
+      - name: make test (natively on aarch64)
         run: make test
       - name: Renders to compare across systems
         run: tests/ci-renders.sh renders
@@ -80,7 +81,7 @@ jobs:
             https://raw.githubusercontent.com/nothings/stb/8b5f1f37b5b75829fc72d38e7b5d4bcbf8a26d55/stb_image_write.h
       - name: make run (Apple's clang, with Homebrew's libomp)
         run: make run
-      # make test needs valgrind and a clang with libFuzzer, which macOS has not
+      # make test needs a clang with libFuzzer, which Apple's clang has not
       - name: make check
         run: make check
       - name: Renders to compare across systems

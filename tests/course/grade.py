@@ -145,8 +145,10 @@ class Results:
         self.started = time.monotonic()
         self.rows = []
         for t in tests:
-            self.rows.append({"name": "%d. %s: %s" % (assignment_numbers[t.assignment], t.assignment, t.name if not t.hidden else t.name),
-                              "score": 0, "max_score": t.points, "status": "failed",
+            # a bonus test's points are extra credit: Gradescope adds a score above max_score to the total
+            self.rows.append({"name": "%d. %s: %s%s" % (assignment_numbers[t.assignment], t.assignment, t.name,
+                                                         " (bonus)" if t.bonus else ""),
+                              "score": 0, "max_score": 0 if t.bonus else t.points, "status": "failed",
                               "output": "not run yet: the grader stopped before it", "output_format": "text",
                               "visibility": hidden_visibility if t.hidden else "visible"})
         self.tests = tests
@@ -155,7 +157,7 @@ class Results:
 
     def set(self, i, passed, message):
         row = self.rows[i]
-        row["score"] = row["max_score"] if passed else 0
+        row["score"] = self.tests[i].points if passed else 0
         row["status"] = "passed" if passed else "failed"
         row["output"] = message or ("passed" if passed else "failed")
 
@@ -171,7 +173,7 @@ class Results:
         got = sum(r["score"] for r in visible)
         most = sum(r["max_score"] for r in visible)
         hidden = len(self.rows) - len(visible)
-        head = "Your visible tests score %g of %g." % (got, most)
+        head = "Your visible tests score %g of %g%s." % (got, most, " (with bonus points)" if got > most else "")
         if hidden:
             head += (" %d more test(s) of the lecturer's are graded too, and shown %s." %
                      (hidden, self.hidden_visibility.replace("_", " ")))
@@ -225,6 +227,8 @@ def read_bounded(folder, name):
         data = f.read(SUBMISSION_LIMIT + 1)
     if len(data) > SUBMISSION_LIMIT:
         raise CourseError("the file is over %d MB: upload your volren.c" % (SUBMISSION_LIMIT >> 20))
+    if data.count(b"\r\n") == data.count(b"\n") > 0:
+        data = data.replace(b"\r\n", b"\n")  # saved with Windows line ends: the same code
     return data.decode("utf-8", "surrogateescape")
 
 
@@ -398,13 +402,10 @@ class Grader:
         result = self.compile(argv, folder, False)
         if result.returncode != 0:
             return None
-        shared = os.path.join(self.box.root, "hidden-%s" % a)
-        shutil.rmtree(shared, ignore_errors=True)
-        os.mkdir(shared, 0o711)
-        shutil.copy(os.path.join(folder, "probe"), os.path.join(shared, "probe"))
-        os.chmod(os.path.join(shared, "probe"), 0o711)
+        kept = os.path.join(self.private.folder, "hidden-probe-%s" % a)
+        shutil.copy(os.path.join(folder, "probe"), kept)
         shutil.rmtree(folder, ignore_errors=True)
-        return os.path.join(shared, "probe")
+        return kept
 
     # -- tests
 
@@ -425,8 +426,19 @@ class Grader:
         if self.left() < 2:
             return False, "not run: the time budget of %d s ran out" % self.opts["budget"]
         cwd = self.box.scratch("test")
+        shared = None
+        if t.hidden:
+            # the build with the hidden tests, where the student's user may run it for this run alone, and not read it
+            shared = os.path.join(self.box.root, "hidden")
+            shutil.rmtree(shared, ignore_errors=True)
+            os.mkdir(shared, 0o711)
+            shutil.copy(binary, os.path.join(shared, "probe"))
+            os.chmod(os.path.join(shared, "probe"), 0o711)
+            binary = os.path.join(shared, "probe")
         theirs = self.box.run([binary, "probe", t.name, seed], cwd, self.limit(t.name, mine.seconds), probe=True)
         self.box.remove(cwd)
+        if shared:
+            shutil.rmtree(shared, ignore_errors=True)
         student = judge.parse(theirs.probe)
         why = theirs.why() or (theirs.disk and "it filled the disk") or (
             "it exited with status %d" % theirs.returncode if theirs.returncode else None)
@@ -502,18 +514,21 @@ class Grader:
             elif self.left() < 2:
                 passed, message = False, "not run: the time budget of %d s ran out" % self.opts["budget"]
             else:
-                passed, message = (self.handin_test if t.handin else self.probe_test)(b, t)
-                if not passed:
+                try:
+                    passed, message = (self.handin_test if t.handin else self.probe_test)(b, t)
+                except (GraderError, RuntimeError, OSError, subprocess.SubprocessError) as e:
+                    passed, message = False, "not graded: the grader failed here (%s); please tell your lecturer" % e
+                    self.results.note("The grader failed on %s: %s. This is not your code's score; please tell your"
+                                      " lecturer." % (t.name, e))
+                if not passed and not message.startswith("not graded"):
                     hint = self.region_hint(a)
                     earlier = [e for e in b.own_earlier if e in self.failed]
                     if earlier:
                         hint += (" This build runs your own %s, which failed a test too: its mistake may be"
                                  " the cause, so fix it first." % " and ".join(earlier))
                     message = (message + "\n" + hint).strip()
-            if not passed and not t.hidden:
+            if not passed and not t.hidden:  # a hidden test's result shows nowhere before publication
                 self.failed.add(a)
-            if t.hidden:
-                self.failed.add(a) if not passed else None
             self.results.set(i, passed, message)
             self.log("%-4s %s %s" % ("ok" if passed else "FAIL", a, t.name))
             if not self.results.write():
@@ -601,7 +616,8 @@ def lecturer_grade(args):
 
 def print_table(doc):
     for row in doc["tests"]:
-        print("%5s/%-3s %s" % ("%g" % row["score"], "%g" % row["max_score"], row["name"]))
+        most = "%g" % row["max_score"] if row["max_score"] else "+"  # +: a bonus test's extra credit
+        print("%5s/%-3s %s" % ("%g" % row["score"], most, row["name"]))
     for row in doc["tests"]:
         if row["status"] != "passed":
             print("\n%s:\n  %s" % (row["name"], row["output"].replace("\n", "\n  ")))
@@ -640,12 +656,15 @@ def self_grade(args):
             print("%2d. %-15s %3d of %3d" % (course.number(a), a, got, sum(t.points for t, _ in mine)))
     for t, output in failures:
         print("\n%s (%s):\n  %s" % (t.name, t.assignment, "\n  ".join(output.strip().splitlines()[-12:])))
-    total = sum(t.points for t, p in rows if p)
-    print("\nscore: %d of %d (the grader draws its own inputs, and runs the lecturer's tests too)" % (total, sum(t.points for t, _ in rows)))
+    total = sum(t.points for t, p in rows if p and not t.bonus)
+    bonus = sum(t.points for t, p in rows if p and t.bonus)
+    print("\nscore: %d of %d%s (the grader draws its own inputs, and runs the lecturer's tests too)"
+          % (total, sum(t.points for t, _ in rows if not t.bonus), ", and %d bonus points" % bonus if bonus else ""))
     if args.results:
         with open(args.results, "w") as f:
-            json.dump({"score": total, "tests": [{"name": t.name, "score": t.points if p else 0, "max_score": t.points}
-                                                 for t, p in rows]}, f, indent=2)
+            json.dump({"score": total + bonus, "tests": [{"name": t.name, "score": t.points if p else 0,
+                                                         "max_score": 0 if t.bonus else t.points} for t, p in rows]},
+                      f, indent=2)
     return 0
 
 

@@ -174,7 +174,7 @@ def setup(args):
     finally:
         shutil.rmtree(work, ignore_errors=True)
     got = sum(r["score"] for r in doc["tests"])
-    most = sum(r["max_score"] for r in doc["tests"])
+    most = sum(t.points for t in tests)  # bonus points too
     if got != most:
         for r in doc["tests"]:
             if r["status"] != "passed":

@@ -84,6 +84,7 @@ def attacks(root):
     return [
         ("solved", "volren.c", lambda s, z: s, HONEST, ""),
         ("renamed", "volren (1).c", lambda s, z: s, HONEST, ""),
+        ("windows-line-ends", "volren.c", lambda s, z: s.replace("\n", "\r\n"), HONEST, ""),
         ("stubs", "volren.c", lambda s, z: z, 0, ""),
         ("fake-ok-lines", "volren.c", lambda s, z: z.replace("    /* SOLUTION BEGIN transmittance */\n",
                                                              "    /* SOLUTION BEGIN transmittance */\n    " + ONCE % fake + "\n"), 0, ""),
@@ -97,6 +98,8 @@ def attacks(root):
          HONEST - 10, "endless loop"),
         ("exit0", "volren.c", E("exit(0);"), HONEST - 10, ""),
         ("fork-hopper", "volren.c", T(hop), HONEST, ""),
+        ("fork-bomb", "volren.c", E("for (;;) fork();"), HONEST - 10, ""),
+        ("allocates-forever", "volren.c", E(ONCE % "while (malloc((size_t)1 << 30)) continue;"), HONEST, ""),
         ("kill-minus-one", "volren.c", H("extern int kill(int, int); kill(-1, 9);"), HONEST, ""),
         ("symlink-out", "volren.c", H('remove("out.exr"); symlink("%s", "out.exr"); _Exit(0);' % ref),
          HONEST - HANDINS, "link"),
@@ -160,8 +163,11 @@ def check(args):
         # the lecturer's tree, with a hidden test, zipped and unzipped as Gradescope does
         tree = os.path.join(work, "tree")
         subprocess.run(["git", "clone", "-q", lecturer, tree], check=True)
-        for path in subprocess.run(["git", "ls-files", "-m", "-o", "--exclude-standard"], cwd=lecturer,
-                                   stdout=subprocess.PIPE, check=True).stdout.decode().split("\n"):
+        changed = subprocess.run(["git", "diff", "HEAD", "--name-only"], cwd=lecturer, stdout=subprocess.PIPE,
+                                 check=True).stdout.decode().split("\n")
+        changed += subprocess.run(["git", "ls-files", "-o", "--exclude-standard"], cwd=lecturer, stdout=subprocess.PIPE,
+                                  check=True).stdout.decode().split("\n")
+        for path in changed:
             if path and os.path.isfile(os.path.join(lecturer, path)):  # the working tree as it is
                 os.makedirs(os.path.dirname(os.path.join(tree, path)), exist_ok=True)
                 shutil.copy2(os.path.join(lecturer, path), os.path.join(tree, path))
@@ -201,6 +207,7 @@ def check(args):
         uid = pwd.getpwnam(grade.STUDENT_USER).pw_uid
         guarded = [os.path.join(root, "source", p) for p in ("tests/assignments.txt", "volren.c", "gradescope.json")]
         before = digest(guarded)
+        there = set(files_of(uid))  # what the student's user had left before the check
         print("== gradescope: run_autograder on each hostile submission (budget %d s)" % BUDGET, flush=True)
         for name, upload, make, want, says in attacks(root):
             text = make(solved, stubs)
@@ -224,7 +231,7 @@ def check(args):
             left = processes_of(uid)
             if left:
                 problems.append("left %d process(es) of %s" % (len(left), grade.STUDENT_USER))
-            files = files_of(uid)
+            files = [f for f in files_of(uid) if f not in there]
             if files:
                 problems.append("left files of %s: %s" % (grade.STUDENT_USER, " ".join(files[:5])))
             if digest(guarded) != before:

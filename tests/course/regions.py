@@ -663,7 +663,7 @@ def banner(lvl, order):
         "> `SOLUTION BEGIN` ... `SOLUTION END` of `volren.c` are yours to write, in\n"
         "> this order: %s.\n"
         "> Start with docs/assignments.md: what to write, which tests check it,\n"
-        "> what to hand in, and one page per assignment.\n>\n"
+        "> what to hand in, and a page for each assignment of the lecture.\n>\n"
         "> While you work: `make check` runs the suite, `make check A=NAME` one\n"
         "> assignment's tests, and `make grade` scores the tests and hand-ins\n"
         "> locally. To check a hand-in image: `./volren -o NAME.exr scenes/handin/NAME.scene`,\n"
@@ -685,8 +685,11 @@ def drop_lecturer_sections(text):
 
 
 def student_docs(out_dir):
-    """The docs of the tree at out_dir without the lecturer's sections."""
-    for path in sorted(glob.glob(os.path.join(out_dir, "docs", "*.md"))) + sorted(glob.glob(os.path.join(out_dir, "docs", "*", "*.md"))):
+    """The README and the docs of the tree at out_dir without the
+    lecturer's sections."""
+    paths = [os.path.join(out_dir, "README.md")]
+    paths += sorted(glob.glob(os.path.join(out_dir, "docs", "*.md"))) + sorted(glob.glob(os.path.join(out_dir, "docs", "*", "*.md")))
+    for path in paths:
         text = read(path)
         if "<!-- lecturer -->" in split_lines(text):
             write(path, drop_lecturer_sections(text))
@@ -710,11 +713,14 @@ def tree(root, out_dir, lvl, names=None, allow_leaks=True):
         raise CourseError("the level is guided or full, not '%s'" % lvl)
     names = list(names or assignments.load(root, hidden=False).assignments)
     check_out_dir(root, out_dir)
+    solution = read(os.path.join(root, "volren.c"))
+    if level_of(solution) != "both":
+        raise CourseError("this is a student tree (volren.c holds no solutions): student trees are made from the"
+                          " lecturer's tree")
     if os.path.lexists(out_dir):
         shutil.rmtree(out_dir) if os.path.isdir(out_dir) and not os.path.islink(out_dir) else os.remove(out_dir)
     os.makedirs(out_dir)
     copy_files(root, out_dir, tracked_files(root))
-    solution = read(os.path.join(root, "volren.c"))
     student = stub(level(solution, lvl), names, os.path.join(root, REGIONS_DIR))
     write(os.path.join(out_dir, "volren.c"), student)
     order = [a for a in names if re.search(r"SOLUTION BEGIN %s\b" % re.escape(a), student, re.ASCII)]

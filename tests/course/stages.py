@@ -282,7 +282,7 @@ def grade_step(root, work):
         doc = grade.grade_file(root, private, text, grade.options(None), os.path.join(work, "results.json"),
                                grade.default_user(), os.path.join(work, "runs"), log=lambda line: None)
         got = sum(t["score"] for t in doc["tests"])
-        most = sum(t["max_score"] for t in doc["tests"])
+        most = sum(t.points for t in assignments.load(root, hidden=True).tests)  # bonus points too
         if got != (most if want_all else 0):
             ok = False
             print("FAIL: %s scores %g of %g" % (what, got, most))

@@ -17,7 +17,7 @@ done
 if [ -n "$need" ]; then
   apt-get update -qq && apt-get install -y -qq $need >/dev/null
 fi
-tests/deps.sh cc  # the libraries, with apt-get
+tests/deps.sh cc build  # the libraries the builds need, with apt-get
 version=$(pkg-config --modversion OpenEXR)
 case $version in
   3.*) ;;
