@@ -40,7 +40,8 @@ if [ "${1:-}" = -a ]; then
       passed=$((passed + 1)); printf '  ok    %s\n' "$t"
     else
       failed=$((failed + 1)); printf '  FAIL  %s\n' "$t"
-      grep -v '^\[ \(RUN\|  FAILED\|==========\|  PASSED\) ' "$work/out" | sed "s|$work/||g; s/^/        /" | head -20
+      grep -v -e '^\[ RUN' -e '^\[  FAILED' -e '^\[====' -e '^\[  PASSED' -e 'FAILED TEST' -e '^ *$' "$work/out" |
+        sed "s|$work/||g; s/^/        /" | head -20
     fi
   done < <(tests_of "$a")
   echo "$a: $passed of $((passed + failed)) tests pass"

@@ -655,7 +655,9 @@ def self_grade(args):
             got = sum(t.points for t, p in mine if p)
             print("%2d. %-15s %3d of %3d" % (course.number(a), a, got, sum(t.points for t, _ in mine)))
     for t, output in failures:
-        print("\n%s (%s):\n  %s" % (t.name, t.assignment, "\n  ".join(output.strip().splitlines()[-12:])))
+        said = [l for l in output.splitlines() if l.strip() and "FAILED TEST" not in l
+                and not re.match(r"\[( RUN|  FAILED|====|  PASSED)", l)]
+        print("\n%s (%s):\n  %s" % (t.name, t.assignment, "\n  ".join(said[-12:])))
     total = sum(t.points for t, p in rows if p and not t.bonus)
     bonus = sum(t.points for t, p in rows if p and t.bonus)
     print("\nscore: %d of %d%s (the grader draws its own inputs, and runs the lecturer's tests too)"
