@@ -55,6 +55,16 @@ HANDIN_SECONDS = 120                 # a hand-in's limit where setup measured no
 RESERVE = 20                         # seconds of the budget kept for writing results.json
 MESSAGE_LINES = 40                   # compiler messages shown
 VISIBILITIES = ("hidden", "after_due_date", "after_published", "visible")
+# Whose code an assignment's build runs for the assignments before it:
+#   released   the lecturer's solutions of those before the first graded
+#              (released with the upload's assignments), the student's own
+#              of the graded ones before it
+#   solutions  the lecturer's solutions of all before it: a mistake costs
+#              only its own assignment, but the build of a later assignment
+#              holds the compiled solution of an earlier one of the same
+#              upload, which a student's code could read from its memory
+#   own        the student's own code everywhere
+EARLIER = ("released", "solutions", "own")
 PUBLIC_SOURCES = ["volren.h", "tests/test_volren.c", "tests/probe.h", "tests/scene_check.h"]
 
 
@@ -75,8 +85,8 @@ def options(path):
             opts.update(json.load(f))
     if opts["hidden_visibility"] not in VISIBILITIES:
         raise CourseError("hidden_visibility is one of %s, not %r" % (", ".join(VISIBILITIES), opts["hidden_visibility"]))
-    if opts["earlier"] not in ("released", "own"):
-        raise CourseError("earlier is released or own, not %r" % opts["earlier"])
+    if opts["earlier"] not in EARLIER:
+        raise CourseError("earlier is %s, not %r" % (", ".join(EARLIER), opts["earlier"]))
     return opts
 
 
@@ -328,7 +338,7 @@ class Grader:
         first = order.index(graded[0])
         own = []
         for b in order[:k]:
-            if self.opts["earlier"] == "released" and order.index(b) < first:
+            if self.opts["earlier"] == "solutions" or (self.opts["earlier"] == "released" and order.index(b) < first):
                 replaced[b] = "solution"
             else:
                 own.append(b)

@@ -1,7 +1,7 @@
 """The Gradescope autograder (docs/assignments.md, "Gradescope"). A
 lecturer's file: the student tree does not hold it.
 
-  gradescope zip OUT [--only NAME...] [--budget S] [--hidden-visibility V] [--earlier released|own]
+  gradescope zip OUT [--only NAME...] [--budget S] [--hidden-visibility V] [--earlier released|solutions|own]
       the autograder's zip: setup.sh and run_autograder at its root
       (tests/gradescope/), gradescope.json with the options, and the
       lecturer's tree (the files git tracks, and tests/hidden)
@@ -240,8 +240,9 @@ def add_commands(subparsers):
     z.add_argument("--budget", type=int, default=480, help="seconds a submission's grading may take (480)")
     z.add_argument("--hidden-visibility", default="after_published", choices=grade.VISIBILITIES,
                    help="when students see the hidden tests' results (after_published)")
-    z.add_argument("--earlier", default="released", choices=("released", "own"),
-                   help="the assignments before the first graded run the lecturer's solutions (released) or the student's own")
+    z.add_argument("--earlier", default="released", choices=grade.EARLIER,
+                   help="whose code the assignments before a graded one run: the lecturer's solutions of those before"
+                        " the first graded (released), of all (solutions), or the student's own (own)")
     z.set_defaults(run=make_zip)
     sub.add_parser("setup", help="Gradescope's setup.sh, as root, in the unzipped tree").set_defaults(run=setup)
     sub.add_parser("run", help="run_autograder, as root").set_defaults(run=run)

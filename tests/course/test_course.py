@@ -143,6 +143,21 @@ class Builds(unittest.TestCase):
         self.assertNotIn(line, grade.compose(self.guided, self.guided, {"emission": "stub"}))
         self.assertIn(line, grade.compose(self.guided, self.guided, {"phase": "stub"}))
 
+    def test_each_build_runs_stubs_after_and_the_chosen_code_before(self):
+        import assignments
+        course = assignments.load(ROOT, hidden=False)
+        g = grade.Grader.__new__(grade.Grader)
+        g.course = course
+        later = course.assignments[4:]
+        for earlier, solved, own in (("released", ["transmittance", "emission"], ["phase"]),
+                                     ("solutions", ["transmittance", "emission", "phase"], []),
+                                     ("own", [], ["transmittance", "emission", "phase"])):
+            g.opts = {"only": ["phase", "in_scattering"], "earlier": earlier}
+            replaced, mine = g.replaced_for("in_scattering")
+            self.assertEqual(sorted(a for a, k in replaced.items() if k == "stub"), sorted(later), earlier)
+            self.assertEqual(sorted(a for a, k in replaced.items() if k == "solution"), sorted(solved), earlier)
+            self.assertEqual(mine, own, earlier)
+
     def test_a_region_may_not_hold_directives_pragmas_or_assembly(self):
         begin = "    /* SOLUTION BEGIN transmittance */\n"
         for bad in ('#line 1 "tests/hidden/tests.c"', "   #  include <x>", '/* c */ #define X 1', "%:include <x>",
