@@ -3032,11 +3032,19 @@ static void path_should_match_march(const char *march_text, const char *path_tex
     vr_scene_free(p);
 }
 
+/* A ball of smoke inside DEPTH_ONE_SCENE's fog ball, of another albedo and
+   of a g of the other sign: where both overlap, each scattering event
+   takes the phase function and the albedo of the medium it happens in. */
+#define SMOKE_INSIDE "medium smoke sigma_a 0.05 0.05 0.05 sigma_s 4 4 4 g -0.7 density constant\n" \
+                     "sphere center 0.2 0.25 0.3 radius 0.55 medium smoke\n"
+
 static void path_depth_one_should_equal_the_march_single_scattering(void **state)
 {
     (void)state;
     path_should_match_march(DEPTH_ONE_SCENE("constant"), DEPTH_ONE_SCENE("constant") "integrator path max_depth 1\n");
     path_should_match_march(DEPTH_ONE_SCENE("puff"), DEPTH_ONE_SCENE("puff") "integrator path max_depth 1\n");
+    path_should_match_march(DEPTH_ONE_SCENE("constant") SMOKE_INSIDE,
+                            DEPTH_ONE_SCENE("constant") SMOKE_INSIDE "integrator path max_depth 1\n");
 }
 
 /* max_depth N bounds the interactions of light on its way from its source
