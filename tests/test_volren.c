@@ -171,6 +171,81 @@ static void expect_rgb(const char *what, vr_vec3 got, vr_vec3 expected, double t
              expected.x, expected.y, expected.z, tol);
 }
 
+/* What a known wrong solution computes for a number, and the mistake it
+   makes (expect_near, graded_value). Each mistake's text is at most 119
+   characters, what the grader's build writes of it. */
+typedef struct {
+    double      value;
+    const char *mistake;
+} wrong_number;
+
+static int number_close(double a, double e, double rel) { return fabs(a - e) <= rel * fmax(1, fabs(e)); }
+
+/* The mistakes of the wrong solutions whose value got is, and not the
+   right one's: "A", or "A, or B" where two give the same value here.
+   NULL where there is none. */
+static const char *matching_mistakes(double got, double expected, double tol, const wrong_number *wrong, int n_wrong)
+{
+    static char text[512];
+    int i;
+    text[0] = '\0';
+    for (i = 0; i < n_wrong; i++)
+        if (!(fabs(wrong[i].value - expected) <= tol) && number_close(got, wrong[i].value, 1e-9))
+            snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s", text[0] ? ", or " : "", wrong[i].mistake);
+    return text[0] ? text : NULL;
+}
+
+/* The grader's build: after a value, the W lines of the wrong solutions,
+   one for each value that they give (where two give the same, one line
+   names both), so that the grader names the mistake where the student's
+   value is one of them. */
+#ifdef VR_PROBE
+static void probe_wrong_numbers(double tol, const wrong_number *wrong, int n_wrong)
+{
+    int i, j;
+    for (i = 0; i < n_wrong; i++) {
+        char text[512] = "";
+        for (j = 0; j < i && !number_close(wrong[i].value, wrong[j].value, 1e-9); j++) continue;
+        if (j < i) continue;  /* named with the first that gives it */
+        for (j = i; j < n_wrong; j++)
+            if (number_close(wrong[j].value, wrong[i].value, 1e-9))
+                snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s", text[0] ? ", or " : "",
+                         wrong[j].mistake);
+        probe_line('W', tol, wrong[i].value, text);
+    }
+}
+#endif
+
+/* assert_near(got, expected, tol), whose message names the mistake of the
+   wrong solutions that got matches. */
+static void expect_near(const char *what, double got, double expected, double tol, const wrong_number *wrong,
+                        int n_wrong)
+{
+    const char *mistake;
+#ifdef VR_PROBE
+    (void)expected, (void)mistake;
+    probe_line('N', tol, got, what);
+    probe_wrong_numbers(tol, wrong, n_wrong);
+    return;
+#endif
+    if (fabs(got - expected) <= tol) return;
+    mistake = matching_mistakes(got, expected, tol, wrong, n_wrong);
+    if (mistake) fail_msg("%s = %.15g, expected %.15g: probably %s", what, got, expected, mistake);
+    fail_msg("%s = %.15g, expected %.15g (tolerance %g)", what, got, expected, tol);
+}
+
+/* probe_value(label, x, tol), a value the grader compares with the
+   solution's at inputs it draws, with what wrong solutions give for it. */
+static void graded_value(const char *label, double x, double tol, const wrong_number *wrong, int n_wrong)
+{
+#ifdef VR_PROBE
+    probe_line('N', tol, x, label);
+    probe_wrong_numbers(tol, wrong, n_wrong);
+#else
+    (void)label, (void)x, (void)tol, (void)wrong, (void)n_wrong;
+#endif
+}
+
 static vr_scene *small_scene(const char *path, int width, int height, int spp)
 {
     vr_scene *s = NULL;
@@ -217,20 +292,74 @@ static const char slab_scene[] =
     "medium m sigma_a 0.3 0.5 0.7 sigma_s 0.2 0.1 0\n"
     "box min 0 -1 -1 max 2 1 1 medium m\n";
 
+/* The optical depth along r from t_min to t_max as optical_depth() sums
+   it, at the steps of its march (march_begin, constant spans whole),
+     tau = sum_j sum_k d_k(z_j) sigma_t,k dz_j,
+   from density_at() and the media's coefficients alone (constant and
+   noise densities: given code); or as a known wrong solution sums it. */
+enum {
+    TAU_RIGHT,
+    TAU_DT_FOR_DZ,     /* every step's length taken as dt (m.step) */
+    TAU_LAST_STEP,     /* tau = the last step's, not the sum */
+    TAU_SIGNED,        /* tau summed with a minus */
+    TAU_SIGMA_A,       /* sigma_a where sigma_t = sigma_a + sigma_s belongs */
+    TAU_FIRST_MEDIUM   /* the span's first medium alone */
+};
+static vr_vec3 tau_summed(const vr_scene *s, ray r, double t_min, double t_max, double dt, double xi, int how)
+{
+    render_context c = context_of(s, NULL, NULL);
+    vr_vec3 tau = v3s(0);
+    march m;
+    march_begin(&m, &c, r, t_min, t_max, dt, xi, 1);
+    while (march_next(&m)) {
+        vr_vec3 x = ray_at(r, m.z), sigma = v3s(0), step;
+        int k;
+        for (k = 0; k < (how == TAU_FIRST_MEDIUM ? 1 : m.n); k++) {
+            const vr_medium *med = m.medium[k];
+            double d_k = density_at(NULL, med, m.object[k], x);
+            sigma = add(sigma, scale(how == TAU_SIGMA_A ? med->sigma_a : add(med->sigma_a, med->sigma_s), d_k));
+        }
+        step = scale(sigma, how == TAU_DT_FOR_DZ ? m.step : m.dz);
+        tau = how == TAU_LAST_STEP ? step : how == TAU_SIGNED ? sub(tau, step) : add(tau, step);
+    }
+    return tau;
+}
+
+/* What those wrong solutions give for tau along r, or for T = exp(-tau). */
+static void wrong_optical_depths(wrong_solution wrong[5], const vr_scene *s, ray r, double t_min, double t_max,
+                                 double dt, double xi, int as_T)
+{
+    static const char *const mistake[5] = {
+        "tau summed over the step dt (m.step), where each step's own length dz (m.dz) belongs",
+        "tau not summed: tau = the last step's sigma_t dz, not tau + sigma_t dz",
+        "tau summed with its sign flipped: tau = integral sigma_t ds > 0, T = exp(-tau)",
+        "sigma_a alone, where the extinction sigma_t = sigma_a + sigma_s belongs (extinction_at)",
+        "the span's first medium alone: overlapping media add their sigma_t (extinction_at)"};
+    int i;
+    for (i = 0; i < 5; i++) {
+        wrong[i].value = tau_summed(s, r, t_min, t_max, dt, xi, TAU_DT_FOR_DZ + i);
+        if (as_T) wrong[i].value = exp_neg(wrong[i].value);
+        wrong[i].mistake = mistake[i];
+    }
+}
+
 static void transmittance_should_match_beer_lambert_for_any_step(void **state)
 {
     static const double steps[] = {0.1, 0.3, 0.7, 1.3, 2.0, 2.5, 3.0};
     static const double xis[] = {0, 0.37, 0.999};
     vr_scene *s = scene_of(slab_scene);
     vr_vec3 expected = exp_neg(v3(0.5 * 2, 0.6 * 2, 0.7 * 2));
+    ray r = ray_of(-5, 0, 0, 1, 0, 0);
     size_t i, j;
     (void)state;
     s->media[0].density.kind = VR_DENSITY_NOISE;  /* forces the march ... */
     s->media[0].density.amplitude = 0;            /* ... of a density that is 1 */
     for (i = 0; i < COUNT(steps); i++)
         for (j = 0; j < COUNT(xis); j++) {
-            vr_vec3 T = exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j]));
-            assert_rgb_near(T, expected, 1e-12);
+            wrong_solution wrong[5];
+            vr_vec3 T = exp_neg(optical_depth(ctx(s), r, 0, INFINITY, steps[i], xis[j]));
+            wrong_optical_depths(wrong, s, r, 0, INFINITY, steps[i], xis[j], 1);
+            expect_rgb("T = exp(-optical_depth())", T, expected, 1e-12, wrong, COUNT(wrong));
         }
     s->media[0].density.kind = VR_DENSITY_CONSTANT;  /* the closed-form span */
     assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5)), expected, 1e-12);
@@ -260,8 +389,11 @@ static void overlapping_media_should_add_their_coefficients(void **state)
                            "medium b sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5\n"
                            "box min 0 -1 -1 max 2 1 1 medium a\n"
                            "box min 1 -1 -1 max 3 1 1 medium b\n");
+    ray r = ray_of(-5, 0, 0, 1, 0, 0);
+    wrong_solution wrong[5];
     (void)state;
-    assert_rgb_near(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5), v3s(6), 1e-12);
+    wrong_optical_depths(wrong, s, r, 0, INFINITY, 0.3, 0.5, 0);
+    expect_rgb("tau", optical_depth(ctx(s), r, 0, INFINITY, 0.3, 0.5), v3s(6), 1e-12, wrong, COUNT(wrong));
     /* T(a, c) = T(a, b) T(b, c): split at x = 1.5 (t = 6.5) */
     assert_rgb_near(add(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5),
                         optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5)),
@@ -363,6 +495,7 @@ static void camera_transmittance_should_use_each_steps_length(void **state)
        any offset, and exp(-sigma_t 0.9) for a segment ending inside. */
     static const double steps[] = {0.3, 0.7, 1.3, 0.45};
     vr_scene *s = scene_of(slab_scene);
+    vr_vec3 sigma_t = add(s->media[0].sigma_a, s->media[0].sigma_s);  /* the scene's: the grader's runs scale it */
     size_t i;
     int k;
     (void)state;
@@ -376,16 +509,22 @@ static void camera_transmittance_should_use_each_steps_length(void **state)
             int j;
             s->march.step = steps[i];
             for (j = 0; j < 2; j++) {
-                /* the wrong solution: each step's T over the full dt, m.step */
-                wrong_solution dt_for_dz = {v3s(0), "every step attenuated over the step dt (m.step), where the"
-                                                    " step's own length dz (m.dz) belongs: a span's last step is shorter"};
-                double xi = rng_uniform(&first), n_dt = 0;
+                /* the wrong solutions, at the camera march's own steps */
+                wrong_solution wrong[3] = {
+                    {{1, 1, 1}, "each step attenuated over the step dt (m.step), where its own length dz (m.dz) belongs"},
+                    {{0, 0, 0}, "T = exp(-sigma_t dz) of the last step alone: T is the running product T exp(-sigma_t dz)"},
+                    {{1, 1, 1}, "T multiplied by exp(+sigma_t dz): each step attenuates, T = T exp(-sigma_t dz)"}};
+                double xi = rng_uniform(&first);
                 march m;
                 march_begin(&m, ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], steps[i], xi, 0);
-                while (march_next(&m)) n_dt += m.step;
-                dt_for_dz.value = exp_neg(scale(v3(0.5, 0.6, 0.7), n_dt));
+                while (march_next(&m)) {
+                    wrong[0].value = mul(wrong[0].value, exp_neg(scale(sigma_t, m.step)));
+                    wrong[1].value = exp_neg(scale(sigma_t, m.dz));
+                    wrong[2].value = mul(wrong[2].value, vexp(scale(sigma_t, m.dz)));
+                }
                 march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], &T);
-                expect_rgb("T_camera", T.T_camera, exp_neg(scale(v3(0.5, 0.6, 0.7), depth[j])), 1e-12, &dt_for_dz, 1);
+                expect_rgb("T_camera", T.T_camera, exp_neg(scale(v3(0.5, 0.6, 0.7), depth[j])), 1e-12, wrong,
+                           COUNT(wrong));
                 first = rnd;
             }
         }
@@ -841,9 +980,14 @@ static void radiance_should_add_attenuated_background(void **state)
                            "medium m sigma_a 0.3 0.5 0.7 sigma_s 0 0 0\n"
                            "box min 0 -1 -1 max 2 1 1 medium m\n");
     rng rnd = rng_for_pixel(0, 0);
+    vr_vec3 tau = scale(s->media[0].sigma_a, 2);  /* the scene's: the grader's runs scale it */
+    wrong_solution wrong[2] = {{{0, 0, 0}, "the background not attenuated: it is seen through the media, T_camera times it"},
+                               {{0, 0, 0}, "T_camera = exp(+tau): the media attenuate the background, T = exp(-tau)"}};
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(-5, 0, 0, 1, 0, 0), &rnd),
-                    mul(v3(0.5, 1, 2), exp_neg(v3(0.6, 1.0, 1.4))), 1e-12);
+    wrong[0].value = s->background;
+    wrong[1].value = mul(s->background, vexp(tau));
+    expect_rgb("L", radiance(s, ray_of(-5, 0, 0, 1, 0, 0), &rnd), mul(v3(0.5, 1, 2), exp_neg(v3(0.6, 1.0, 1.4))), 1e-12,
+               wrong, COUNT(wrong));
     vr_scene_free(s);
 }
 
