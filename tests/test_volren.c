@@ -623,6 +623,58 @@ static void ratio_tracking_should_multiply_constant_spans(void **state)
    >>integrator: emission, in-scattering, surfaces
    ---------------------------------------------------------------------- */
 
+/* The emission of a homogeneous medium as the camera march gathers it at
+   its steps, sum_j T_j e w_j, with T_{j+1} = T_j exp(-sigma_t dz_j), or
+   as a known wrong solution gathers it. */
+enum {
+    EMISSION_DZ,           /* the step weight w = dz */
+    EMISSION_NO_T,         /* e w, not attenuated by T */
+    EMISSION_T_AFTER,      /* attenuated by T_{j+1}, after the step's own update */
+    EMISSION_SIGMA_A,      /* e sigma_a w */
+    EMISSION_NO_WEIGHT,    /* T e, without a weight */
+    EMISSION_UNDIVIDED,    /* w = 1 - exp(-sigma_t dz), not divided by sigma_t */
+    EMISSION_ZERO_AT_0,    /* w = 0 where sigma_t = 0 */
+    EMISSION_WRONGS
+};
+static const char *const emission_mistakes[EMISSION_WRONGS] = {
+    "the step weight dz: step_weight() is (1 - exp(-sigma_t dz)) / sigma_t, exact at any step",
+    "the emission not attenuated: each step's is seen through the media before it, T_j e w_j",
+    "the emission attenuated by T after the step's own update: T_j before it, T_{j+1} after",
+    "the emission times sigma_a: e(x) is radiance added per unit length, d e",
+    "the emission T e without its step weight w = (1 - exp(-sigma_t dz)) / sigma_t",
+    "the step weight not divided by sigma_t: (1 - exp(-sigma_t dz)) / sigma_t",
+    "the step weight 0 where sigma_t = 0: there it is dz (the limit of (1 - exp(-sigma_t dz)) / sigma_t)"};
+
+static double emission_weight(int how, double sigma_t, double dz)
+{
+    if (how == EMISSION_DZ) return dz;
+    if (how == EMISSION_NO_WEIGHT) return 1;
+    if (!(sigma_t > 0)) return how == EMISSION_ZERO_AT_0 ? 0 : dz;
+    return how == EMISSION_UNDIVIDED ? -expm1(-sigma_t * dz) : -expm1(-sigma_t * dz) / sigma_t;
+}
+
+static void wrong_emissions(wrong_solution wrong[EMISSION_WRONGS], const vr_scene *s, ray r, double xi)
+{
+    const vr_medium *med = &s->media[0];
+    vr_vec3 sigma_t = add(med->sigma_a, med->sigma_s);
+    render_context c = context_of(s, NULL, NULL);
+    int how;
+    for (how = 0; how < EMISSION_WRONGS; how++) {
+        vr_vec3 T = v3s(1), L = v3s(0), e = how == EMISSION_SIGMA_A ? mul(med->emission, med->sigma_a) : med->emission;
+        march m;
+        march_begin(&m, &c, r, 0, INFINITY, s->march.step, xi, 0);
+        while (march_next(&m)) {
+            vr_vec3 w = v3(emission_weight(how, sigma_t.x, m.dz), emission_weight(how, sigma_t.y, m.dz),
+                           emission_weight(how, sigma_t.z, m.dz));
+            vr_vec3 T_next = mul(T, exp_neg(scale(sigma_t, m.dz)));
+            L = add(L, mul(how == EMISSION_NO_T ? v3s(1) : how == EMISSION_T_AFTER ? T_next : T, mul(e, w)));
+            T = T_next;
+        }
+        wrong[how].value = L;
+        wrong[how].mistake = emission_mistakes[how];
+    }
+}
+
 static void emission_absorption_should_match_closed_form(void **state)
 {
     /* L = e / sigma_t (1 - exp(-sigma_t d)); e d where sigma_t = 0 */
@@ -636,12 +688,14 @@ static void emission_absorption_should_match_closed_form(void **state)
     (void)state;
     for (i = 0; i < COUNT(steps); i++)
         for (k = 0; k < 3; k++) {
-            rng rnd = rng_for_pixel(7, (uint64_t)k);
+            rng rnd = rng_for_pixel(7, (uint64_t)k), first = rnd;
+            wrong_solution wrong[EMISSION_WRONGS];
             ray_terms T;
             vr_vec3 L;
             s->march.step = steps[i];
+            wrong_emissions(wrong, s, ray_of(-5, 0, 0, 1, 0, 0), march_offset(s, &first));
             L = march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T);
-            assert_rgb_near(L, expected, 1e-12);
+            expect_rgb("L", L, expected, 1e-12, wrong, COUNT(wrong));
             assert_rgb_near(T.T_camera, v3(exp(-1.6), 1, exp(-4)), 1e-12);
             assert_rgb_near(T.emission, expected, 1e-12);  /* no light: all of it emission */
             assert_rgb_near(T.tau, v3(1.6, 0, 4), 1e-12);
