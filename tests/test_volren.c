@@ -1370,29 +1370,97 @@ static void light_cache_should_keep_an_opaque_balls_shadow_in_fog(void **state)
    >>phase
    ---------------------------------------------------------------------- */
 
-/* 2 pi integral_{-1}^{1} f(mu) w(mu) dmu by Simpson's rule with 200000 intervals. */
-static double integrate_over_sphere(double g, int weight_by_cosine)
+/* Henyey-Greenstein as known wrong solutions of phase_hg() write it; and
+   HG_TESTED, phase_hg() itself. */
+enum { HG_SIGN, HG_NO_4PI, HG_NUMERATOR, HG_POWER_1, HG_SQRT, HG_2PI, HG_WRONGS, HG_TESTED = HG_WRONGS };
+static const char *const hg_mistakes[HG_WRONGS] = {
+    "the sign of g cos_theta flipped (cos_theta = dot(w_camera, w_light) is -1 for light going straight on)",
+    "no 1 / (4 pi): f_p integrates to 1 over the sphere",
+    "(1 + g^2) in the numerator, where (1 - g^2) belongs",
+    "pow(denom, 3/2), which is pow(denom, 1) in C (integer division): the exponent is 1.5",
+    "sqrt(denom) alone, where denom^(3/2) = denom sqrt(denom) belongs",
+    "1 / (2 pi) where 1 / (4 pi) belongs"};
+
+static double hg_as(int how, double g, double cos_theta)
+{
+    double denom = 1 + g * g + 2 * g * cos_theta, flipped = 1 + g * g - 2 * g * cos_theta;
+    switch (how) {
+    case HG_SIGN: return (1 - g * g) / (4 * PI * flipped * sqrt(flipped));
+    case HG_NO_4PI: return (1 - g * g) / (denom * sqrt(denom));
+    case HG_NUMERATOR: return (1 + g * g) / (4 * PI * denom * sqrt(denom));
+    case HG_POWER_1: return (1 - g * g) / (4 * PI * denom);
+    case HG_SQRT: return (1 - g * g) / (4 * PI * sqrt(denom));
+    case HG_2PI: return (1 - g * g) / (2 * PI * denom * sqrt(denom));
+    default: return phase_hg(g, cos_theta);
+    }
+}
+
+/* What each wrong solution gives for a value of Henyey-Greenstein, computed
+   by f(how, g, arg) as the test computes the value from phase_hg() (how =
+   HG_TESTED). */
+static void wrong_hg(wrong_number wrong[HG_WRONGS], double (*f)(int how, double g, const void *arg), double g,
+                     const void *arg)
+{
+    int how;
+    for (how = 0; how < HG_WRONGS; how++) {
+        wrong[how].value = f(how, g, arg);
+        wrong[how].mistake = hg_mistakes[how];
+    }
+}
+
+/* 2 pi integral_{-1}^{1} f(mu) w(mu) dmu by Simpson's rule with 200000
+   intervals, w = 1, or -mu where *weight_by_cosine. */
+static double integrate_over_sphere(int how, double g, const void *weight_by_cosine)
 {
     const int n = 200000;
     double sum = 0, h = 2.0 / n;
     int i;
     for (i = 0; i <= n; i++) {
-        double mu = -1 + i * h, f = phase_hg(g, mu) * (weight_by_cosine ? -mu : 1);
+        double mu = -1 + i * h, f = hg_as(how, g, mu) * (*(const int *)weight_by_cosine ? -mu : 1);
         sum += f * (i == 0 || i == n ? 1 : (i % 2 ? 4 : 2));
     }
     return 2 * PI * sum * h / 3;
 }
 
+static double hg_at(int how, double g, const void *cos_theta) { return hg_as(how, g, *(const double *)cos_theta); }
+
 static void phase_functions_should_integrate_to_one(void **state)
 {
+    static const int unweighted = 0;
     int k;
     (void)state;
     for (k = -9; k <= 9; k++) {
-        double g = k / 10.0 + drawn(-0.04, 0.04);
-        assert_near(integrate_over_sphere(g, 0), 1.0, 1e-6);
-        probe_value("phase_hg(g, cos_theta) at a drawn cos_theta", phase_hg(g, drawn(-1, 1)), 1e-12);
+        double g = k / 10.0 + drawn(-0.04, 0.04), cos_theta;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, integrate_over_sphere, g, &unweighted);
+        expect_near("the integral of phase_hg(g, .) over the sphere", integrate_over_sphere(HG_TESTED, g, &unweighted),
+                    1.0, 1e-6, wrong, COUNT(wrong));
+        cos_theta = drawn(-1, 1);
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, cos_theta) at a drawn cos_theta", phase_hg(g, cos_theta), 1e-12, wrong, COUNT(wrong));
     }
-    assert_near(4 * PI * phase_isotropic(), 1.0, 1e-15);
+    {
+        wrong_number wrong[3] = {{2, "1 / (2 pi) where 1 / (4 pi) belongs"},
+                                 {PI * PI, "1.0 / 4 * PI, which is pi / 4: 1 / (4 pi) is 1.0 / (4 * PI)"},
+                                 {4 * PI, "1, without 1 / (4 pi): f_p integrates to 1 over the sphere"}};
+        expect_near("4 pi phase_isotropic()", 4 * PI * phase_isotropic(), 1.0, 1e-15, wrong, COUNT(wrong));
+    }
+}
+
+/* The midpoint sum over a 2D (theta, phi) grid of directions w of
+   f_p(g, dot(w_camera, w)) sin(theta) dtheta dphi. */
+static double sum_over_directions(int how, double g, const void *w_camera)
+{
+    const int n_theta = 800, n_phi = 400;
+    double sum = 0;
+    int i, j;
+    for (i = 0; i < n_theta; i++)
+        for (j = 0; j < n_phi; j++) {
+            double theta = (i + 0.5) * PI / n_theta, phi = (j + 0.5) * 2 * PI / n_phi;
+            vr_vec3 w = v3(sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta));
+            sum += hg_as(how, g, dot(*(const vr_vec3 *)w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
+        }
+    return sum;
 }
 
 static void phase_should_integrate_to_one_over_directions(void **state)
@@ -1401,35 +1469,33 @@ static void phase_should_integrate_to_one_over_directions(void **state)
        convention, not only the 1D formula, integrates to 1 */
     static const double gs[] = {-0.5, 0, 0.3, 0.7};
     vr_vec3 w_camera = normalize(v3(0.3, -0.5, 0.8));
-    const int n_theta = 800, n_phi = 400;
     size_t gi;
     (void)state;
     for (gi = 0; gi < COUNT(gs); gi++) {
-        double sum = 0, g = gs[gi] + drawn(-0.04, 0.04);
-        int i, j;
-        for (i = 0; i < n_theta; i++)
-            for (j = 0; j < n_phi; j++) {
-                double theta = (i + 0.5) * PI / n_theta, phi = (j + 0.5) * 2 * PI / n_phi;
-                vr_vec3 w = v3(sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta));
-                sum += phase_hg(g, dot(w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
-            }
-        assert_near(sum, 1.0, 1e-4);
-        probe_value("phase_hg(g, dot(w_camera, w_light)) at a drawn w_light",
-                    phase_hg(g, dot(w_camera, normalize(v3(drawn(-1, 1), drawn(-1, 1), drawn(-1, 1))))), 1e-12);
+        double g = gs[gi] + drawn(-0.04, 0.04), cos_theta;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, sum_over_directions, g, &w_camera);
+        expect_near("the sum of phase_hg(g, dot(w_camera, w)) over directions w",
+                    sum_over_directions(HG_TESTED, g, &w_camera), 1.0, 1e-4, wrong, COUNT(wrong));
+        cos_theta = dot(w_camera, normalize(v3(drawn(-1, 1), drawn(-1, 1), drawn(-1, 1))));
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, dot(w_camera, w_light)) at a drawn w_light", phase_hg(g, cos_theta), 1e-12, wrong,
+                     COUNT(wrong));
     }
 }
 
 static void hg_mean_cosine_should_equal_g(void **state)
 {
+    static const int weighted = 1;
     int k;
     (void)state;
     /* mean of the deflection cosine, -dot(w_camera, w_light) */
     for (k = -9; k <= 9; k++) {
-        double g = k / 10.0 + drawn(-0.04, 0.04), mean = integrate_over_sphere(g, 1);
-        if (k != 0 && fabs(mean + g) <= 1e-6)
-            fail_msg("the mean cosine of phase_hg(%g, .) is %.6g, expected %g: probably the sign of g cos_theta flipped"
-                     " (cos_theta = dot(w_camera, w_light) is -1 for light going straight on)", g, mean, g);
-        assert_near(mean, g, 1e-6);
+        double g = k / 10.0 + drawn(-0.04, 0.04);
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, integrate_over_sphere, g, &weighted);
+        expect_near("the mean cosine of phase_hg(g, .)", integrate_over_sphere(HG_TESTED, g, &weighted), g, 1e-6, wrong,
+                    COUNT(wrong));
     }
 }
 
@@ -1451,9 +1517,12 @@ static void positive_g_should_scatter_forward(void **state)
     assert_true(phase_hg(-0.7, 1) > 100 * phase_hg(-0.7, -1));
     assert_near(phase_hg(0.7, -1), phase_hg(-0.7, 1), 1e-12);  /* mirror symmetry */
     {
-        double g = drawn(0.2, 0.9);
-        probe_value("phase_hg(g, -1) at a drawn g", phase_hg(g, -1), 1e-12);
-        probe_value("phase_hg(-g, -1) at a drawn g", phase_hg(-g, -1), 1e-12);
+        double g = drawn(0.2, 0.9), cos_theta = -1;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, -1) at a drawn g", phase_hg(g, -1), 1e-12, wrong, COUNT(wrong));
+        wrong_hg(wrong, hg_at, -g, &cos_theta);
+        graded_value("phase_hg(-g, -1) at a drawn g", phase_hg(-g, -1), 1e-12, wrong, COUNT(wrong));
     }
 }
 
