@@ -870,10 +870,13 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
        LIGHT_MIN_DISTANCE, where r is that distance; the fifth at x itself,
        where it has no direction and adds nothing */
     vr_vec3 x = v3(0.25, 0.125, 0.0625), w_camera = v3(-1, 0, 0), expected = v3s(0);
-    wrong_solution wrong[4] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
+    wrong_solution wrong[7] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
                                {{0, 0, 0}, "the sign of g flipped, or cos_theta taken as dot(w_light, -w_camera)"},
                                {{0, 0, 0}, "sigma_s of each medium without its density d_k"},
-                               {{0, 0, 0}, "r not clamped: a light nearer than LIGHT_MIN_DISTANCE counts as at that distance"}};
+                               {{0, 0, 0}, "r not clamped: a light nearer than LIGHT_MIN_DISTANCE counts as at that distance"},
+                               {{0, 0, 0}, "the light's L without T_shadow: L = I T_shadow / r^2 (next_light)"},
+                               {{0, 0, 0}, "g ignored: each medium's f_p is Henyey-Greenstein of its own g, not 1 / (4 pi)"},
+                               {{0, 0, 0}, "1/r where 1/r^2 belongs: the light's I falls off with the squared distance"}};
     double d[2] = {0.7, 1.3};
     vr_vec3 sigma_t_a, sigma_t_b, sigma_s_a, sigma_s_b;  /* the scene's: the grader's runs scale them */
     rng rnd = rng_for_pixel(0, 0);
@@ -907,6 +910,10 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
                 scale(sigma_s_b, d[1] * hg_reference(-0.3, dot(w_camera, w_light))));
         wrong[3].value = add(wrong[3].value, mul(f, mul(scale(s->lights[i].intensity, 1 / dot(to_light, to_light)),
                                                         exp_neg(tau))));
+        wrong[4].value = add(wrong[4].value, mul(f, scale(s->lights[i].intensity, 1 / r2)));
+        wrong[6].value = add(wrong[6].value, mul(f, mul(scale(s->lights[i].intensity, 1 / sqrt(r2)), exp_neg(tau))));
+        f = scale(add(scale(sigma_s_a, d[0]), scale(sigma_s_b, d[1])), 1 / (4 * PI));
+        wrong[5].value = add(wrong[5].value, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
     }
     assert_true(min3(expected) > 0.01);
     /* and the shadow rays march: with jitter off, the midpoint of each step */
@@ -917,8 +924,17 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         vr_vec3 to_light = sub(s->lights[i].position, x);
         double dist = length(to_light);
         ray r = {x, scale(to_light, 1 / dist)};
-        assert_rgb_near(shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist),
-                        exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5)), 1e-12);
+        rng drawing = rnd;  /* what a shadow ray that draws its offset draws */
+        wrong_solution shadow[3] = {
+            {{0, 0, 0}, "the shadow ray marched with the camera's step (march step), not its own shadow_step"},
+            {{0, 0, 0}, "the shadow ray's offset xi drawn with jitter off, where it is 0.5"},
+            {{0, 0, 0}, "T_shadow = exp(+tau): the shadow ray's T is exp(-tau)"}};
+        vr_vec3 tau = tau_summed(s, r, 0, dist, 0.3, 0.5, TAU_RIGHT), T;
+        shadow[0].value = exp_neg(tau_summed(s, r, 0, dist, s->march.step, 0.5, TAU_RIGHT));
+        shadow[1].value = exp_neg(tau_summed(s, r, 0, dist, 0.3, rng_uniform(&drawing), TAU_RIGHT));
+        shadow[2].value = vexp(tau);
+        T = shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist);
+        expect_rgb("T_shadow", T, exp_neg(tau), 1e-12, shadow, COUNT(shadow));
     }
     {
         /* and with jitter on, each shadow ray draws its own offset xi: T
