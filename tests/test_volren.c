@@ -977,15 +977,36 @@ static void lambertian_surface_should_match_closed_form(void **state)
                            "material white diffuse 0.5 0.25 1\n"
                            "box min -10 -1 -10 max 10 0 10 material white\n");
     rng rnd = rng_for_pixel(0, 0);
-    vr_vec3 p = v3(0.5, 0, -0.25), expected = v3s(0);
+    vr_vec3 p = v3(0.5, 0, -0.25), expected = v3s(0), albedo = s->materials[0].albedo;
+    wrong_solution wrong[5] = {
+        {{0, 0, 0}, "cos_theta not clamped: a light behind the surface (cos_theta <= 0) brings nothing"},
+        {{0, 0, 0}, "no cos_theta: Lambert's cosine dot(n, w_light) weights each light's I T / r^2"},
+        {{0, 0, 0}, "cos_theta = dot(n, to_light), to_light not normalised: w_light is its unit vector"},
+        {{0, 0, 0}, "cos_theta = dot(n, -w_light): w_light points from the surface to the light"},
+        {{0, 0, 0}, "the last light alone: shade_surface() sums the light of every light"}};
     int i;
     (void)state;
+    s->lights[3].position = add(p, v3(0, 1, 0));
+    s->lights[4].position = p;  /* (the grader's runs move each light a little) */
     for (i = 0; i < 4; i++) {
         vr_vec3 to_light = sub(s->lights[i].position, p);
         double r2 = dot(to_light, to_light), cos_theta = to_light.y / sqrt(r2);
         if (cos_theta > 0) expected = add(expected, scale(s->lights[i].intensity, cos_theta / r2));
     }
-    assert_rgb_near(radiance(s, ray_of(0.5, 5, -0.25, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI), 1e-12);
+    for (i = 0; i < s->n_lights; i++) {  /* the wrong solutions' sums: nothing shadows a light of the floor's */
+        vr_vec3 to_light = sub(s->lights[i].position, p), I = s->lights[i].intensity;
+        double dist = length(to_light), cos_theta = to_light.y / dist, r2 = max2(dist, LIGHT_MIN_DISTANCE);
+        r2 *= r2;
+        if (dist == 0) continue;
+        wrong[0].value = add(wrong[0].value, scale(I, cos_theta / r2));
+        wrong[1].value = add(wrong[1].value, scale(I, 1 / r2));
+        if (to_light.y > 0) wrong[2].value = add(wrong[2].value, scale(I, to_light.y / r2));
+        if (-cos_theta > 0) wrong[3].value = add(wrong[3].value, scale(I, -cos_theta / r2));
+        if (cos_theta > 0) wrong[4].value = scale(I, cos_theta / r2);
+    }
+    for (i = 0; i < 5; i++) wrong[i].value = scale(mul(albedo, wrong[i].value), 1 / PI);
+    expect_rgb("L", radiance(s, ray_of(0.5, 5, -0.25, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI),
+               1e-12, wrong, COUNT(wrong));
     vr_scene_free(s);
 }
 
@@ -1000,8 +1021,12 @@ static void surface_inside_fog_should_be_attenuated_both_ways(void **state)
                            "box min -10 -1 -10 max 10 0 10 material white\n"
                            "box min -10 0.5 -10 max 10 1.5 10 medium fog\n");
     rng rnd = rng_for_pixel(0, 0);
+    vr_vec3 T = exp_neg(add(s->media[0].sigma_a, s->media[0].sigma_s));  /* 1 thick: the grader's runs scale sigma */
+    wrong_solution once = {{0, 0, 0}, "the surface's light attenuated once: t->surface is T_camera times shade_surface()"};
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), v3s(exp(-1.4) * 0.5 / PI * 8 / 4), 1e-12);
+    s->lights[0].position = v3(0, 2, 0);  /* (the grader's runs move each light a little) */
+    once.value = mul(T, scale(mul(s->materials[0].albedo, s->lights[0].intensity), 1 / (4 * PI)));
+    expect_rgb("L", radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), v3s(exp(-1.4) * 0.5 / PI * 8 / 4), 1e-12, &once, 1);
     vr_scene_free(s);
 }
 
