@@ -1630,31 +1630,84 @@ static void surfaces_should_be_hit_from_inside_with_a_facing_normal(void **state
    >>density
    ---------------------------------------------------------------------- */
 
+/* The puff as known wrong solutions of puff_profile() compute it, at p
+   relative to o's centre. */
+enum { PUFF_NOT_SQUARED, PUFF_LINEAR_R, PUFF_RADIUS_NOT_SQUARED, PUFF_NO_RADIUS, PUFF_FULL_EXTENTS, PUFF_NOT_CLAMPED,
+       PUFF_WRONGS };
+static const char *const puff_mistakes[PUFF_WRONGS] = {
+    "(1 - r^2) not squared: the puff is (1 - r^2)^2",
+    "(1 - r)^2 where (1 - r^2)^2 belongs",
+    "r^2 = |p|^2 / R, where R^2 belongs",
+    "r = |p| not divided by the radius R",
+    "the box divided by its full extents, where its half extents belong (in_half_extents)",
+    "not 0 outside (r >= 1), where (1 - r^2)^2 grows again"};
+
+static double puff_as(int how, const vr_object *o, vr_vec3 p)
+{
+    double r2;
+    if (o->shape == VR_SPHERE) {
+        double R2 = how == PUFF_RADIUS_NOT_SQUARED ? o->radius : how == PUFF_NO_RADIUS ? 1 : o->radius * o->radius;
+        r2 = dot(p, p) / R2;
+    } else {
+        vr_vec3 h = scale(sub(o->max, o->min), how == PUFF_FULL_EXTENTS ? 1 : 0.5), q = v3(p.x / h.x, p.y / h.y, p.z / h.z);
+        r2 = dot(q, q);
+    }
+    if (!(r2 < 1) && how != PUFF_NOT_CLAMPED) return 0;
+    if (how == PUFF_NOT_SQUARED) return 1 - r2;
+    if (how == PUFF_LINEAR_R) return (1 - sqrt(r2)) * (1 - sqrt(r2));
+    return (1 - r2) * (1 - r2);
+}
+
+static void wrong_puffs(wrong_number wrong[PUFF_WRONGS], const vr_object *o, vr_vec3 x)
+{
+    int how;
+    for (how = 0; how < PUFF_WRONGS; how++) {
+        wrong[how].value = puff_as(how, o, sub(x, o->center));
+        wrong[how].mistake = puff_mistakes[how];
+    }
+}
+
+/* assert_near(density_at(x), expected, tol) for a puff of object o, naming
+   the wrong solutions of puff_profile(). */
+static void expect_puff(const vr_medium *m, const vr_object *o, vr_vec3 x, double expected, double tol)
+{
+    char what[96];
+    wrong_number wrong[PUFF_WRONGS];
+    snprintf(what, sizeof what, "the puff at (%g, %g, %g)", x.x, x.y, x.z);
+    wrong_puffs(wrong, o, x);
+    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, COUNT(wrong));
+}
+
 static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **state)
 {
     vr_scene *s = scene_of("camera eye 0 0 5 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
                            "sphere center 1 2 3 radius 2 medium m\nbox min 0 0 0 max 2 4 8 medium m\n");
     const vr_object *sphere = &s->objects[0], *box = &s->objects[1];
+    wrong_number wrong[PUFF_WRONGS];
+    vr_vec3 x;
     (void)state;
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(1, 2, 3)), 1, 0);
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(2, 2, 3)), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(3, 2, 3)), 0, 0);
-    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
-    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
-    assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
-    probe_value("the sphere's puff at a drawn point",
-                density_at(NULL, &s->media[0], sphere, v3(drawn(-1, 3), drawn(0, 4), drawn(1, 5))), 1e-12);
-    probe_value("the box's puff at a drawn point",
-                density_at(NULL, &s->media[0], box, v3(drawn(0, 2), drawn(0, 4), drawn(0, 8))), 1e-12);
+    expect_puff(&s->media[0], sphere, v3(1, 2, 3), 1, 0);
+    expect_puff(&s->media[0], sphere, v3(2, 2, 3), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
+    expect_puff(&s->media[0], sphere, v3(3, 2, 3), 0, 0);
+    expect_puff(&s->media[0], box, v3(1, 2, 4), 1, 0);
+    expect_puff(&s->media[0], box, v3(1, 2, 8), 0, 0);   /* on a face */
+    expect_puff(&s->media[0], box, v3(0.5, 2, 4), 0.5625, 1e-15);
+    x = v3(drawn(-1, 3), drawn(0, 4), drawn(1, 5));
+    wrong_puffs(wrong, sphere, x);
+    graded_value("the sphere's puff at a drawn point", density_at(NULL, &s->media[0], sphere, x), 1e-12, wrong,
+                 COUNT(wrong));
+    x = v3(drawn(0, 2), drawn(0, 4), drawn(0, 8));
+    wrong_puffs(wrong, box, x);
+    graded_value("the box's puff at a drawn point", density_at(NULL, &s->media[0], box, x), 1e-12, wrong, COUNT(wrong));
     vr_scene_free(s);
     /* a box away from the origin, half extents 2, 3, 4 about (1, 4, 6): off
        its axes q = (0.5, 0.5, 0.25) gives (1 - 0.5625)^2; a corner, where
        |q| > 1 (here 1.22), is 0 */
     s = scene_of("camera eye 0 0 5 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
                  "box min -1 1 2 max 3 7 10 medium m\n");
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2, 5.5, 7)), 0.4375 * 0.4375, 1e-15);
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2.6, 6.1, 7.2)), 0, 0);
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(0, 2.5, 5)), 0.4375 * 0.4375, 1e-15);
+    expect_puff(&s->media[0], &s->objects[0], v3(2, 5.5, 7), 0.4375 * 0.4375, 1e-15);
+    expect_puff(&s->media[0], &s->objects[0], v3(2.6, 6.1, 7.2), 0, 0);
+    expect_puff(&s->media[0], &s->objects[0], v3(0, 2.5, 5), 0.4375 * 0.4375, 1e-15);
     vr_scene_free(s);
 }
 
@@ -2723,6 +2776,69 @@ static void bad_grid_files_should_be_refused_with_a_reason(void **state)
     }
 }
 
+/* A grid's trilinear interpolation at x, as known wrong solutions of
+   grid_lookup() compute it, for voxel values v (x fastest) of n voxels
+   over the box [lo, hi]: g = (x - lo) / (hi - lo) n - 1/2 clamped to
+   [0, n - 1], mixed between voxels i0 = min(floor(g), n - 2) and i0 + 1 by
+   f = g - i0, along x, then y, then z. */
+enum { GRID_NO_OFFSET, GRID_CORNERS, GRID_NEAREST, GRID_WEIGHTS_SWAPPED, GRID_XZ_SWAPPED, GRID_WRONGS };
+static const char *const grid_mistakes[GRID_WRONGS] = {
+    "g without its -1/2: the values sit at the voxel centres",
+    "g = (n - 1) (x - min) / (max - min): the values sit at the voxel centres, not the corners",
+    "no interpolation: voxel i0's value, where the mix of the eight around x belongs",
+    "the weights swapped: voxel i0 + 1 weighs f = g - i0, voxel i0 weighs 1 - f",
+    "x and z swapped in the index v[x + nx (y + ny z)]"};
+
+static double grid_as(int how, const float *v, const int32_t n[3], vr_vec3 lo, vr_vec3 hi, vr_vec3 x)
+{
+    long i0[3], i1[3];
+    double f[3], c[2][2];
+    int a, dy, dz;
+    for (a = 0; a < 3; a++) {
+        double t = (axis(x, a) - axis(lo, a)) / (axis(hi, a) - axis(lo, a));
+        double g = how == GRID_CORNERS ? t * (n[a] - 1) : how == GRID_NO_OFFSET ? t * n[a] : t * n[a] - 0.5;
+        g = g < 0 ? 0 : g > n[a] - 1 ? n[a] - 1 : g;
+        i0[a] = (long)g;
+        if (i0[a] + 1 >= n[a]) i0[a] = n[a] > 1 ? n[a] - 2 : 0;
+        i1[a] = n[a] > 1 ? i0[a] + 1 : 0;
+        f[a] = how == GRID_NEAREST ? 0 : how == GRID_WEIGHTS_SWAPPED ? 1 - (g - (double)i0[a]) : g - (double)i0[a];
+    }
+    for (dz = 0; dz < 2; dz++)
+        for (dy = 0; dy < 2; dy++) {
+            long j = dy ? i1[1] : i0[1], k = dz ? i1[2] : i0[2], at[2];
+            int e;
+            for (e = 0; e < 2; e++) {
+                long i = e ? i1[0] : i0[0];
+                at[e] = how == GRID_XZ_SWAPPED ? k + n[2] * (j + n[1] * i) : i + n[0] * (j + n[1] * k);
+            }
+            c[dz][dy] = lerp(v[at[0]], v[at[1]], f[0]);
+        }
+    return lerp(lerp(c[0][0], c[0][1], f[1]), lerp(c[1][0], c[1][1], f[1]), f[2]);
+}
+
+/* What the wrong solutions give for m's grid of the values v, held by o, at x. */
+static void wrong_grids(wrong_number wrong[GRID_WRONGS], const vr_medium *m, const vr_object *o, const float *v,
+                        vr_vec3 x)
+{
+    int how;
+    for (how = 0; how < GRID_WRONGS; how++) {
+        wrong[how].value = m->density.scale * grid_as(how, v, m->density.grid_size, o->min, o->max, x);
+        wrong[how].mistake = grid_mistakes[how];
+    }
+}
+
+/* assert_near(density_at(x), expected, tol) for the grid of the values v
+   held by o, naming the wrong solutions of grid_lookup(). */
+static void expect_grid(const vr_medium *m, const vr_object *o, const float *v, vr_vec3 x, double expected,
+                        double tol)
+{
+    char what[96];
+    wrong_number wrong[GRID_WRONGS];
+    snprintf(what, sizeof what, "the grid's density at (%g, %g, %g)", x.x, x.y, x.z);
+    wrong_grids(wrong, m, o, v, x);
+    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, COUNT(wrong));
+}
+
 static void grid_should_interpolate_between_voxel_centres(void **state)
 {
     /* a 2x2x2 grid over the box [0, 2]^3: centres at 0.5 and 1.5 */
@@ -2732,6 +2848,7 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     const vr_medium *m;
     const vr_object *o;
     int32_t size[3] = {2, 2, 2};
+    int i;
     (void)state;
     snprintf(path, sizeof path, "%s/ramp.vol", tmpdir);
     write_grid_file(path, "VOL", 3, 1, size, 1, values, 8);
@@ -2740,15 +2857,19 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     s = scene_of(scene);
     m = &s->media[0];
     o = &s->objects[0];
-    assert_near(density_at(NULL, m, o, v3(0.5, 0.5, 0.5)), 2 * 0, 1e-12);      /* centres: the values */
-    assert_near(density_at(NULL, m, o, v3(1.5, 0.5, 0.5)), 2 * 1, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(1.5, 1.5, 1.5)), 2 * 7, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(1, 1, 1)), 2 * 3.5, 1e-12);          /* midpoint: the mean */
-    assert_near(density_at(NULL, m, o, v3(1, 0.5, 1.5)), 2 * 4.5, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(0.1, 0.2, 0.0)), 2 * 0, 1e-12);      /* edges: clamped */
-    assert_near(density_at(NULL, m, o, v3(2, 1, 0.3)), 2 * (1 + 2 * 0.5), 1e-12);
-    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
-    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
+    expect_grid(m, o, values, v3(0.5, 0.5, 0.5), 2 * 0, 1e-12);      /* centres: the values */
+    expect_grid(m, o, values, v3(1.5, 0.5, 0.5), 2 * 1, 1e-12);
+    expect_grid(m, o, values, v3(1.5, 1.5, 1.5), 2 * 7, 1e-12);
+    expect_grid(m, o, values, v3(1, 1, 1), 2 * 3.5, 1e-12);          /* midpoint: the mean */
+    expect_grid(m, o, values, v3(1, 0.5, 1.5), 2 * 4.5, 1e-12);
+    expect_grid(m, o, values, v3(0.1, 0.2, 0.0), 2 * 0, 1e-12);      /* edges: clamped */
+    expect_grid(m, o, values, v3(2, 1, 0.3), 2 * (1 + 2 * 0.5), 1e-12);
+    for (i = 0; i < 2; i++) {
+        vr_vec3 x = v3(drawn(0, 2), drawn(0, 2), drawn(0, 2));
+        wrong_number wrong[GRID_WRONGS];
+        wrong_grids(wrong, m, o, values, x);
+        graded_value("the density at a drawn point", density_at(NULL, m, o, x), 1e-12, wrong, COUNT(wrong));
+    }
     vr_scene_free(s);
     unlink(path);
 }
@@ -2800,11 +2921,16 @@ static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void *
         for (p = 0; p < COUNT(points); p++) {
             double g[3];
             for (a = 0; a < 3; a++) g[a] = (points[p][a] - lo[a]) / (hi[a] - lo[a]) * n[a] - 0.5;
-            assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[p][0], points[p][1], points[p][2])),
+            expect_grid(&s->media[0], &s->objects[0], values, v3(points[p][0], points[p][1], points[p][2]),
                         squares_interpolated(g, n), 1e-9);
         }
-        probe_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0],
-                    v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12))), 1e-9);
+        {
+            vr_vec3 x = v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12));
+            wrong_number wrong[GRID_WRONGS];
+            wrong_grids(wrong, &s->media[0], &s->objects[0], values, x);
+            graded_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0], x), 1e-9, wrong,
+                         COUNT(wrong));
+        }
         vr_scene_free(s);
         unlink(path);
     }
