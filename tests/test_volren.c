@@ -3578,6 +3578,42 @@ static vr_vec3 in_frame(vr_vec3 u, vr_vec3 v, vr_vec3 w, double cos_theta, doubl
    expecting fewer than 5 pooled into one; Pearson's chi-square and its
    p-value against a significance level of 1%, Sidak-corrected for the five
    values of g. Also: hg_pdf equals hg_eval, and both integrate to 1. */
+/* hg_sample_mu() as known wrong solutions write it. */
+enum { HG_MU_SIGN_OF_G, HG_MU_NEGATED, HG_MU_ISOTROPIC, HG_MU_NOT_SQUARED, HG_MU_WRONGS };
+static const char *const hg_mu_mistakes[HG_MU_WRONGS] = {
+    "g's sign flipped: g > 0 scatters forward, mu near 1",
+    "mu negated: mu is the cosine of the deflection, 1 straight on (-cos_theta of >>phase)",
+    "g ignored: mu = 2 xi - 1 is isotropic",
+    "((1 - g^2) / (1 - g + 2 g xi)) not squared in mu = (1 + g^2 - (...)^2) / (2 g)"};
+
+static double hg_mu_as(int how, double g, double xi)
+{
+    double c = 2 * xi - 1, a, mu;
+    if (how == HG_MU_SIGN_OF_G) g = -g;
+    a = 1 + g * c;
+    mu = (2 * c * (1 + g * g) + g * (3 + c * c) + g * g * g * (c * c - 1)) / (2 * a * a);
+    if (how == HG_MU_NEGATED) mu = -mu;
+    if (how == HG_MU_ISOTROPIC) mu = c;
+    if (how == HG_MU_NOT_SQUARED) mu = (1 + g * g - (1 - g * g) / (1 - g + 2 * g * xi)) / (2 * g);
+    return mu < -1 ? -1 : mu > 1 ? 1 : mu;
+}
+
+/* A mean of standard error se that the grader z-tests against the
+   solution's (probe_mean), and what wrong solutions give for it with the
+   same random numbers; in this build, the mistakes of those that mean
+   is (for a message), or NULL. */
+static const char *mean_and_mistakes(const char *what, double mean, double se, const wrong_number *wrong, int n_wrong)
+{
+#ifdef VR_PROBE
+    probe_mean(what, mean, se);
+    probe_wrong_numbers(se, wrong, n_wrong);
+    return NULL;
+#else
+    (void)what, (void)se;
+    return matching_mistakes(mean, NAN, 0, wrong, n_wrong);
+#endif
+}
+
 #define HG_COS_BINS 20
 #define HG_PHI_BINS 40
 #define HG_SAMPLES  200000
@@ -3593,8 +3629,11 @@ static void hg_sampling_should_follow_its_pdf(void **state)
     for (i = 0; i < COUNT(g); i++) {
         static double observed[HG_COS_BINS * HG_PHI_BINS], expected[HG_COS_BINS * HG_PHI_BINS];
         double chi2 = 0, pooled_o = 0, pooled_e = 0, total = 0, p, gi = g[i] + drawn(-0.04, 0.04);
+        double sum = 0, sum2 = 0, mean;
+        wrong_number wrong[HG_MU_WRONGS];
+        const char *mistake;
         rng rnd = rng_for_pixel(7, i);
-        int b, a, kept = 0, n;
+        int b, a, kept = 0, n, how;
         for (b = 0; b < HG_COS_BINS * HG_PHI_BINS; b++) {
             int ic = b / HG_PHI_BINS, ip = b % HG_PHI_BINS, sc, sp;
             double c0 = -1 + 2.0 * ic / HG_COS_BINS, dc = 2.0 / HG_COS_BINS / HG_SIMPSON_COS;
@@ -3612,6 +3651,10 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             expected[b] *= HG_SAMPLES;
         }
         assert_near(total, 1, 1e-3);  /* the pdf integrates to 1 */
+        for (how = 0; how < HG_MU_WRONGS; how++) {
+            wrong[how].value = 0;
+            wrong[how].mistake = hg_mu_mistakes[how];
+        }
         for (n = 0; n < HG_SAMPLES; n++) {
             double xi1 = rng_uniform(&rnd), xi2 = rng_uniform(&rnd);
             vr_vec3 dir = hg_sample(gi, w, xi1, xi2);
@@ -3619,7 +3662,15 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             int ic = (int)((cos_theta + 1) / 2 * HG_COS_BINS), ip = (int)((phi < 0 ? phi + 2 * PI : phi) / (2 * PI) * HG_PHI_BINS);
             if (!(fabs(length(dir) - 1) <= 1e-12)) fail_msg("g %g: a sampled direction of length %.17g", gi, length(dir));
             observed[(ic < HG_COS_BINS ? ic : HG_COS_BINS - 1) * HG_PHI_BINS + (ip < HG_PHI_BINS ? ip : HG_PHI_BINS - 1)]++;
+            sum += cos_theta;
+            sum2 += cos_theta * cos_theta;
+            for (how = 0; how < HG_MU_WRONGS; how++) wrong[how].value -= hg_mu_as(how, gi, xi1) / HG_SAMPLES;
         }
+        /* the mean cosine (-g) of the directions, and the wrong solutions' of
+           the same xi (cos_theta = -mu about -w_camera) */
+        mean = sum / HG_SAMPLES;
+        mistake = mean_and_mistakes("the mean cosine of the sampled directions", mean,
+                                    sqrt(fmax(0, sum2 / HG_SAMPLES - mean * mean) / HG_SAMPLES), wrong, COUNT(wrong));
         for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) probe_count("g", observed[a], expected[a]);
         for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) {
             if (expected[a] < 5) {
@@ -3634,11 +3685,13 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             chi2 += (pooled_o - pooled_e) * (pooled_o - pooled_e) / pooled_e;
             kept++;
         } else {
-            check_noisy(pooled_o <= 10, "g %g: %g samples where the pdf expects %g", gi, pooled_o, pooled_e);
+            check_noisy(pooled_o <= 10, "g %g: %g samples where the pdf expects %g%s%s", gi, pooled_o, pooled_e,
+                        mistake ? ": probably " : "", mistake ? mistake : "");
         }
         p = chi_square_p_value(chi2, kept - 1);
-        check_noisy(p > alpha, "g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g", gi, chi2, kept, p, alpha);
-        (void)p, (void)alpha;
+        check_noisy(p > alpha, "g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g%s%s", gi, chi2, kept, p, alpha,
+                    mistake ? ": probably " : "", mistake ? mistake : "");
+        (void)p, (void)alpha, (void)mistake;
     }
 }
 
