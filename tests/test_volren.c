@@ -3964,6 +3964,128 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
    channel's transmittance. The cases: grey, chromatic, thin (a majorant
    below 1), and a second, constant medium overlapping the puff (the
    decision between two media). */
+/* collision_event() as known wrong solutions write it, each one change
+   to its decision: the test's own copy of the decision of spectral
+   tracking, for the flights of wrong_flight_mean. (Other probabilities,
+   such as a P_s,k without its d_k, are no such mistake: with the weight
+   sigma_e / (sigma_bar P_e) any that are above 0 where sigma_e is keep the
+   estimate unbiased.) */
+enum { EVENT_SIGMA_N_IS_SIGMA_BAR, EVENT_ABSORPTION_NULL, EVENT_XI_UNSCALED, EVENT_NO_WEIGHT, EVENT_WRONGS };
+static const char *const event_mistakes[EVENT_WRONGS] = {
+    "sigma_n = sigma_bar, where the null coefficient is sigma_bar - sigma_t",
+    "an absorption taken as a null collision: absorption ends the path",
+    "xi not scaled by the sum of the probabilities (xi *= total)",
+    "beta not weighted by sigma_e / (sigma_bar P_e), which keeps each channel unbiased"};
+
+static int event_as(int how, const march *m, const double *d, vr_vec3 sigma_t, double sigma_bar, vr_vec3 *beta,
+                    double xi)
+{
+    vr_vec3 sigma_a = v3s(0), sigma_n;
+    double P_s[VR_MAX_OBJECTS], P_a, P_n, total;
+    int k;
+    for (k = 0; k < m->n; k++) sigma_a = add(sigma_a, scale(m->medium[k]->sigma_a, d[k]));
+    sigma_n = how == EVENT_SIGMA_N_IS_SIGMA_BAR ? v3s(sigma_bar) : sub(v3s(sigma_bar), sigma_t);
+    sigma_n = v3(max2(sigma_n.x, 0), max2(sigma_n.y, 0), max2(sigma_n.z, 0));
+    P_a = max3(mul(*beta, sigma_a));
+    P_n = max3(mul(*beta, sigma_n));
+    total = P_a + P_n;
+    for (k = 0; k < m->n; k++) total += P_s[k] = d[k] * max3(mul(*beta, m->medium[k]->sigma_s));
+    if (!(total > 0)) return COLLISION_ABSORBED;
+    if (how != EVENT_XI_UNSCALED) xi *= total;
+    if (xi < P_a) return how == EVENT_ABSORPTION_NULL ? COLLISION_NULL : COLLISION_ABSORBED;
+    xi -= P_a;
+    for (k = 0; k < m->n; k++) {
+        if (xi < P_s[k]) {
+            if (how != EVENT_NO_WEIGHT)
+                *beta = scale(mul(*beta, scale(m->medium[k]->sigma_s, d[k])), total / (sigma_bar * P_s[k]));
+            return k;
+        }
+        xi -= P_s[k];
+    }
+    if (!(P_n > 0)) return COLLISION_ABSORBED;
+    if (how != EVENT_NO_WEIGHT) *beta = scale(mul(*beta, sigma_n), total / (sigma_bar * P_n));
+    return COLLISION_NULL;
+}
+
+/* A free flight decided by event_as: the tentative collisions of track()
+   (given code, as free_flight() walks them, drawing the same random
+   numbers), the densities the test's own (constant or puff). */
+typedef struct {
+    rng    *rnd;
+    vr_vec3 beta;
+    int     how;
+} wrong_flight;
+
+/* d of a constant medium, or of a puff held by a sphere */
+static double own_density(const vr_medium *m, const vr_object *o, vr_vec3 x)
+{
+    vr_vec3 p = sub(x, o->center);
+    double r2 = dot(p, p) / (o->radius * o->radius);
+    if (m->density.kind == VR_DENSITY_CONSTANT) return 1;
+    return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
+}
+
+static int wrong_flight_collide(void *est, const march *m, double t, const majorant *maj)
+{
+    wrong_flight *f = est;
+    double d[VR_MAX_OBJECTS];
+    vr_vec3 x = ray_at(m->r, t), sigma_t = v3s(0);
+    int k;
+    for (k = 0; k < m->n; k++) {
+        d[k] = own_density(m->medium[k], m->object[k], x);
+        sigma_t = add(sigma_t, scale(add(m->medium[k]->sigma_a, m->medium[k]->sigma_s), d[k]));
+    }
+    return event_as(f->how, m, d, sigma_t, maj->sigma_bar, &f->beta, rng_uniform(f->rnd)) == COLLISION_NULL;
+}
+
+/* The mean over n flights along r, drawn from rnd, of beta for a flight
+   that leaves and 0 for one that ends, as wrong solution how decides. */
+static vr_vec3 wrong_flight_mean(const vr_scene *s, ray r, rng rnd, int n, int how)
+{
+    render_context c = context_of(s, NULL, NULL);
+    wrong_flight f;
+    tracker tr = {wrong_flight_collide, NULL, NULL, NULL};
+    vr_vec3 sum = v3s(0);
+    int i;
+    f.rnd = &rnd;
+    f.how = how;
+    tr.est = &f;
+    for (i = 0; i < n; i++) {
+        f.beta = v3s(1);
+        if (track(&c, r, 0, INFINITY, &rnd, &tr)) sum = add(sum, f.beta);
+    }
+    return scale(sum, 1.0 / n);
+}
+
+/* assert_estimate_unbiased(e, expected, what), whose message names the
+   mistake of the wrong solution whose mean, of the same random numbers,
+   the estimate's is; the grader's build writes each wrong solution's mean
+   after the estimate's (W lines after its S lines). */
+static void expect_unbiased(const estimate *e, vr_vec3 expected, const char *what, const wrong_solution *wrong,
+                            int n_wrong)
+{
+    vr_vec3 mean = scale(e->sum, 1.0 / e->n);
+    int c, i;
+#ifdef VR_PROBE
+    assert_estimate_unbiased(e, expected, what);
+    for (i = 0; i < n_wrong; i++) {
+        probe_line('W', 0, wrong[i].value.x, wrong[i].mistake);
+        probe_line('W', 0, wrong[i].value.y, wrong[i].mistake);
+        probe_line('W', 0, wrong[i].value.z, wrong[i].mistake);
+    }
+    (void)mean, (void)c;
+    return;
+#endif
+    for (c = 0; c < 3; c++)
+        if (!(fabs(estimate_z(e, c, axis(expected, c))) < 4.5))
+            for (i = 0; i < n_wrong; i++)
+                if (rgb_close(mean, wrong[i].value, 1e-9))
+                    fail_msg("%s, channel %d: mean %.6g, expected %.6g (z = %.2f over %ld samples): probably %s", what, c,
+                             axis(mean, c), axis(expected, c), estimate_z(e, c, axis(expected, c)), e->n,
+                             wrong[i].mistake);
+    assert_estimate_unbiased(e, expected, what);
+}
+
 static void delta_tracking_transmittance_should_be_unbiased(void **state)
 {
     static const char *const scenes[] = {
@@ -3981,7 +4103,8 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
         rng rnd = rng_for_pixel(13, i);
         estimate e;
         vr_vec3 tau = v3s(0), T;
-        int n, o;
+        wrong_solution wrong[EVENT_WRONGS];
+        int n, o, how;
         snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\n%ssphere center 0 0 0 radius 1 medium m\n", scenes[i]);
         s = scene_of(text);
         for (o = 0; o < s->n_objects; o++) {  /* Simpson's rule along each sphere's chord */
@@ -4005,7 +4128,11 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
             int end = free_flight(ctx(s), r, INFINITY, &beta, &L_e, &rnd, &t, &g, &collisions);
             estimate_add(&e, end == FLIGHT_LEAVES ? beta : v3s(0));
         }
-        assert_estimate_unbiased(&e, T, scenes[i]);
+        for (how = 0; how < EVENT_WRONGS; how++) {
+            wrong[how].value = wrong_flight_mean(s, r, rng_for_pixel(13, i), 20000, how);
+            wrong[how].mistake = event_mistakes[how];
+        }
+        expect_unbiased(&e, T, scenes[i], wrong, COUNT(wrong));
         vr_scene_free(s);
     }
 }
