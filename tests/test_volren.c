@@ -171,6 +171,81 @@ static void expect_rgb(const char *what, vr_vec3 got, vr_vec3 expected, double t
              expected.x, expected.y, expected.z, tol);
 }
 
+/* What a known wrong solution computes for a number, and the mistake it
+   makes (expect_near, graded_value). Each mistake's text is at most 119
+   characters, what the grader's build writes of it. */
+typedef struct {
+    double      value;
+    const char *mistake;
+} wrong_number;
+
+static int number_close(double a, double e, double rel) { return fabs(a - e) <= rel * fmax(1, fabs(e)); }
+
+/* The mistakes of the wrong solutions whose value got is, and not the
+   right one's: "A", or "A, or B" where two give the same value here.
+   NULL where there is none. */
+static const char *matching_mistakes(double got, double expected, double tol, const wrong_number *wrong, int n_wrong)
+{
+    static char text[512];
+    int i;
+    text[0] = '\0';
+    for (i = 0; i < n_wrong; i++)
+        if (!(fabs(wrong[i].value - expected) <= tol) && number_close(got, wrong[i].value, 1e-9))
+            snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s", text[0] ? ", or " : "", wrong[i].mistake);
+    return text[0] ? text : NULL;
+}
+
+/* The grader's build: after a value, the W lines of the wrong solutions,
+   one for each value that they give (where two give the same, one line
+   names both), so that the grader names the mistake where the student's
+   value is one of them. */
+#ifdef VR_PROBE
+static void probe_wrong_numbers(double tol, const wrong_number *wrong, int n_wrong)
+{
+    int i, j;
+    for (i = 0; i < n_wrong; i++) {
+        char text[512] = "";
+        for (j = 0; j < i && !number_close(wrong[i].value, wrong[j].value, 1e-9); j++) continue;
+        if (j < i) continue;  /* named with the first that gives it */
+        for (j = i; j < n_wrong; j++)
+            if (number_close(wrong[j].value, wrong[i].value, 1e-9))
+                snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s", text[0] ? ", or " : "",
+                         wrong[j].mistake);
+        probe_line('W', tol, wrong[i].value, text);
+    }
+}
+#endif
+
+/* assert_near(got, expected, tol), whose message names the mistake of the
+   wrong solutions that got matches. */
+static void expect_near(const char *what, double got, double expected, double tol, const wrong_number *wrong,
+                        int n_wrong)
+{
+    const char *mistake;
+#ifdef VR_PROBE
+    (void)expected, (void)mistake;
+    probe_line('N', tol, got, what);
+    probe_wrong_numbers(tol, wrong, n_wrong);
+    return;
+#endif
+    if (fabs(got - expected) <= tol) return;
+    mistake = matching_mistakes(got, expected, tol, wrong, n_wrong);
+    if (mistake) fail_msg("%s = %.15g, expected %.15g: probably %s", what, got, expected, mistake);
+    fail_msg("%s = %.15g, expected %.15g (tolerance %g)", what, got, expected, tol);
+}
+
+/* probe_value(label, x, tol), a value the grader compares with the
+   solution's at inputs it draws, with what wrong solutions give for it. */
+static void graded_value(const char *label, double x, double tol, const wrong_number *wrong, int n_wrong)
+{
+#ifdef VR_PROBE
+    probe_line('N', tol, x, label);
+    probe_wrong_numbers(tol, wrong, n_wrong);
+#else
+    (void)label, (void)x, (void)tol, (void)wrong, (void)n_wrong;
+#endif
+}
+
 static vr_scene *small_scene(const char *path, int width, int height, int spp)
 {
     vr_scene *s = NULL;
@@ -217,20 +292,74 @@ static const char slab_scene[] =
     "medium m sigma_a 0.3 0.5 0.7 sigma_s 0.2 0.1 0\n"
     "box min 0 -1 -1 max 2 1 1 medium m\n";
 
+/* The optical depth along r from t_min to t_max as optical_depth() sums
+   it, at the steps of its march (march_begin, constant spans whole),
+     tau = sum_j sum_k d_k(z_j) sigma_t,k dz_j,
+   from density_at() and the media's coefficients alone (constant and
+   noise densities: given code); or as a known wrong solution sums it. */
+enum {
+    TAU_RIGHT,
+    TAU_DT_FOR_DZ,     /* every step's length taken as dt (m.step) */
+    TAU_LAST_STEP,     /* tau = the last step's, not the sum */
+    TAU_SIGNED,        /* tau summed with a minus */
+    TAU_SIGMA_A,       /* sigma_a where sigma_t = sigma_a + sigma_s belongs */
+    TAU_FIRST_MEDIUM   /* the span's first medium alone */
+};
+static vr_vec3 tau_summed(const vr_scene *s, ray r, double t_min, double t_max, double dt, double xi, int how)
+{
+    render_context c = context_of(s, NULL, NULL);
+    vr_vec3 tau = v3s(0);
+    march m;
+    march_begin(&m, &c, r, t_min, t_max, dt, xi, 1);
+    while (march_next(&m)) {
+        vr_vec3 x = ray_at(r, m.z), sigma = v3s(0), step;
+        int k;
+        for (k = 0; k < (how == TAU_FIRST_MEDIUM ? 1 : m.n); k++) {
+            const vr_medium *med = m.medium[k];
+            double d_k = density_at(NULL, med, m.object[k], x);
+            sigma = add(sigma, scale(how == TAU_SIGMA_A ? med->sigma_a : add(med->sigma_a, med->sigma_s), d_k));
+        }
+        step = scale(sigma, how == TAU_DT_FOR_DZ ? m.step : m.dz);
+        tau = how == TAU_LAST_STEP ? step : how == TAU_SIGNED ? sub(tau, step) : add(tau, step);
+    }
+    return tau;
+}
+
+/* What those wrong solutions give for tau along r, or for T = exp(-tau). */
+static void wrong_optical_depths(wrong_solution wrong[5], const vr_scene *s, ray r, double t_min, double t_max,
+                                 double dt, double xi, int as_T)
+{
+    static const char *const mistake[5] = {
+        "tau summed over the step dt (m.step), where each step's own length dz (m.dz) belongs",
+        "tau not summed: tau = the last step's sigma_t dz, not tau + sigma_t dz",
+        "tau summed with its sign flipped: tau = integral sigma_t ds > 0, T = exp(-tau)",
+        "sigma_a alone, where the extinction sigma_t = sigma_a + sigma_s belongs (extinction_at)",
+        "the span's first medium alone: overlapping media add their sigma_t (extinction_at)"};
+    int i;
+    for (i = 0; i < 5; i++) {
+        wrong[i].value = tau_summed(s, r, t_min, t_max, dt, xi, TAU_DT_FOR_DZ + i);
+        if (as_T) wrong[i].value = exp_neg(wrong[i].value);
+        wrong[i].mistake = mistake[i];
+    }
+}
+
 static void transmittance_should_match_beer_lambert_for_any_step(void **state)
 {
     static const double steps[] = {0.1, 0.3, 0.7, 1.3, 2.0, 2.5, 3.0};
     static const double xis[] = {0, 0.37, 0.999};
     vr_scene *s = scene_of(slab_scene);
     vr_vec3 expected = exp_neg(v3(0.5 * 2, 0.6 * 2, 0.7 * 2));
+    ray r = ray_of(-5, 0, 0, 1, 0, 0);
     size_t i, j;
     (void)state;
     s->media[0].density.kind = VR_DENSITY_NOISE;  /* forces the march ... */
     s->media[0].density.amplitude = 0;            /* ... of a density that is 1 */
     for (i = 0; i < COUNT(steps); i++)
         for (j = 0; j < COUNT(xis); j++) {
-            vr_vec3 T = exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, steps[i], xis[j]));
-            assert_rgb_near(T, expected, 1e-12);
+            wrong_solution wrong[5];
+            vr_vec3 T = exp_neg(optical_depth(ctx(s), r, 0, INFINITY, steps[i], xis[j]));
+            wrong_optical_depths(wrong, s, r, 0, INFINITY, steps[i], xis[j], 1);
+            expect_rgb("T = exp(-optical_depth())", T, expected, 1e-12, wrong, COUNT(wrong));
         }
     s->media[0].density.kind = VR_DENSITY_CONSTANT;  /* the closed-form span */
     assert_rgb_near(exp_neg(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.1, 0.5)), expected, 1e-12);
@@ -260,8 +389,11 @@ static void overlapping_media_should_add_their_coefficients(void **state)
                            "medium b sigma_a 1.5 1.5 1.5 sigma_s 0.5 0.5 0.5\n"
                            "box min 0 -1 -1 max 2 1 1 medium a\n"
                            "box min 1 -1 -1 max 3 1 1 medium b\n");
+    ray r = ray_of(-5, 0, 0, 1, 0, 0);
+    wrong_solution wrong[5];
     (void)state;
-    assert_rgb_near(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, 0.3, 0.5), v3s(6), 1e-12);
+    wrong_optical_depths(wrong, s, r, 0, INFINITY, 0.3, 0.5, 0);
+    expect_rgb("tau", optical_depth(ctx(s), r, 0, INFINITY, 0.3, 0.5), v3s(6), 1e-12, wrong, COUNT(wrong));
     /* T(a, c) = T(a, b) T(b, c): split at x = 1.5 (t = 6.5) */
     assert_rgb_near(add(optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, 6.5, 0.3, 0.5),
                         optical_depth(ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 6.5, INFINITY, 0.3, 0.5)),
@@ -363,6 +495,7 @@ static void camera_transmittance_should_use_each_steps_length(void **state)
        any offset, and exp(-sigma_t 0.9) for a segment ending inside. */
     static const double steps[] = {0.3, 0.7, 1.3, 0.45};
     vr_scene *s = scene_of(slab_scene);
+    vr_vec3 sigma_t = add(s->media[0].sigma_a, s->media[0].sigma_s);  /* the scene's: the grader's runs scale it */
     size_t i;
     int k;
     (void)state;
@@ -376,16 +509,22 @@ static void camera_transmittance_should_use_each_steps_length(void **state)
             int j;
             s->march.step = steps[i];
             for (j = 0; j < 2; j++) {
-                /* the wrong solution: each step's T over the full dt, m.step */
-                wrong_solution dt_for_dz = {v3s(0), "every step attenuated over the step dt (m.step), where the"
-                                                    " step's own length dz (m.dz) belongs: a span's last step is shorter"};
-                double xi = rng_uniform(&first), n_dt = 0;
+                /* the wrong solutions, at the camera march's own steps */
+                wrong_solution wrong[3] = {
+                    {{1, 1, 1}, "each step attenuated over the step dt (m.step), where its own length dz (m.dz) belongs"},
+                    {{0, 0, 0}, "T = exp(-sigma_t dz) of the last step alone: T is the running product T exp(-sigma_t dz)"},
+                    {{1, 1, 1}, "T multiplied by exp(+sigma_t dz): each step attenuates, T = T exp(-sigma_t dz)"}};
+                double xi = rng_uniform(&first);
                 march m;
                 march_begin(&m, ctx(s), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], steps[i], xi, 0);
-                while (march_next(&m)) n_dt += m.step;
-                dt_for_dz.value = exp_neg(scale(v3(0.5, 0.6, 0.7), n_dt));
+                while (march_next(&m)) {
+                    wrong[0].value = mul(wrong[0].value, exp_neg(scale(sigma_t, m.step)));
+                    wrong[1].value = exp_neg(scale(sigma_t, m.dz));
+                    wrong[2].value = mul(wrong[2].value, vexp(scale(sigma_t, m.dz)));
+                }
                 march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, t_max[j], &T);
-                expect_rgb("T_camera", T.T_camera, exp_neg(scale(v3(0.5, 0.6, 0.7), depth[j])), 1e-12, &dt_for_dz, 1);
+                expect_rgb("T_camera", T.T_camera, exp_neg(scale(v3(0.5, 0.6, 0.7), depth[j])), 1e-12, wrong,
+                           COUNT(wrong));
                 first = rnd;
             }
         }
@@ -484,6 +623,58 @@ static void ratio_tracking_should_multiply_constant_spans(void **state)
    >>integrator: emission, in-scattering, surfaces
    ---------------------------------------------------------------------- */
 
+/* The emission of a homogeneous medium as the camera march gathers it at
+   its steps, sum_j T_j e w_j, with T_{j+1} = T_j exp(-sigma_t dz_j), or
+   as a known wrong solution gathers it. */
+enum {
+    EMISSION_DZ,           /* the step weight w = dz */
+    EMISSION_NO_T,         /* e w, not attenuated by T */
+    EMISSION_T_AFTER,      /* attenuated by T_{j+1}, after the step's own update */
+    EMISSION_SIGMA_A,      /* e sigma_a w */
+    EMISSION_NO_WEIGHT,    /* T e, without a weight */
+    EMISSION_UNDIVIDED,    /* w = 1 - exp(-sigma_t dz), not divided by sigma_t */
+    EMISSION_ZERO_AT_0,    /* w = 0 where sigma_t = 0 */
+    EMISSION_WRONGS
+};
+static const char *const emission_mistakes[EMISSION_WRONGS] = {
+    "the step weight dz: step_weight() is (1 - exp(-sigma_t dz)) / sigma_t, exact at any step",
+    "the emission not attenuated: each step's is seen through the media before it, T_j e w_j",
+    "the emission attenuated by T after the step's own update: T_j before it, T_{j+1} after",
+    "the emission times sigma_a: e(x) is radiance added per unit length, d e",
+    "the emission T e without its step weight w = (1 - exp(-sigma_t dz)) / sigma_t",
+    "the step weight not divided by sigma_t: (1 - exp(-sigma_t dz)) / sigma_t",
+    "the step weight 0 where sigma_t = 0: there it is dz (the limit of (1 - exp(-sigma_t dz)) / sigma_t)"};
+
+static double emission_weight(int how, double sigma_t, double dz)
+{
+    if (how == EMISSION_DZ) return dz;
+    if (how == EMISSION_NO_WEIGHT) return 1;
+    if (!(sigma_t > 0)) return how == EMISSION_ZERO_AT_0 ? 0 : dz;
+    return how == EMISSION_UNDIVIDED ? -expm1(-sigma_t * dz) : -expm1(-sigma_t * dz) / sigma_t;
+}
+
+static void wrong_emissions(wrong_solution wrong[EMISSION_WRONGS], const vr_scene *s, ray r, double xi)
+{
+    const vr_medium *med = &s->media[0];
+    vr_vec3 sigma_t = add(med->sigma_a, med->sigma_s);
+    render_context c = context_of(s, NULL, NULL);
+    int how;
+    for (how = 0; how < EMISSION_WRONGS; how++) {
+        vr_vec3 T = v3s(1), L = v3s(0), e = how == EMISSION_SIGMA_A ? mul(med->emission, med->sigma_a) : med->emission;
+        march m;
+        march_begin(&m, &c, r, 0, INFINITY, s->march.step, xi, 0);
+        while (march_next(&m)) {
+            vr_vec3 w = v3(emission_weight(how, sigma_t.x, m.dz), emission_weight(how, sigma_t.y, m.dz),
+                           emission_weight(how, sigma_t.z, m.dz));
+            vr_vec3 T_next = mul(T, exp_neg(scale(sigma_t, m.dz)));
+            L = add(L, mul(how == EMISSION_NO_T ? v3s(1) : how == EMISSION_T_AFTER ? T_next : T, mul(e, w)));
+            T = T_next;
+        }
+        wrong[how].value = L;
+        wrong[how].mistake = emission_mistakes[how];
+    }
+}
+
 static void emission_absorption_should_match_closed_form(void **state)
 {
     /* L = e / sigma_t (1 - exp(-sigma_t d)); e d where sigma_t = 0 */
@@ -497,12 +688,14 @@ static void emission_absorption_should_match_closed_form(void **state)
     (void)state;
     for (i = 0; i < COUNT(steps); i++)
         for (k = 0; k < 3; k++) {
-            rng rnd = rng_for_pixel(7, (uint64_t)k);
+            rng rnd = rng_for_pixel(7, (uint64_t)k), first = rnd;
+            wrong_solution wrong[EMISSION_WRONGS];
             ray_terms T;
             vr_vec3 L;
             s->march.step = steps[i];
+            wrong_emissions(wrong, s, ray_of(-5, 0, 0, 1, 0, 0), march_offset(s, &first));
             L = march_camera_ray(ctx_rr(s, &rnd, 1), ray_of(-5, 0, 0, 1, 0, 0), 0, INFINITY, &T);
-            assert_rgb_near(L, expected, 1e-12);
+            expect_rgb("L", L, expected, 1e-12, wrong, COUNT(wrong));
             assert_rgb_near(T.T_camera, v3(exp(-1.6), 1, exp(-4)), 1e-12);
             assert_rgb_near(T.emission, expected, 1e-12);  /* no light: all of it emission */
             assert_rgb_near(T.tau, v3(1.6, 0, 4), 1e-12);
@@ -677,10 +870,13 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
        LIGHT_MIN_DISTANCE, where r is that distance; the fifth at x itself,
        where it has no direction and adds nothing */
     vr_vec3 x = v3(0.25, 0.125, 0.0625), w_camera = v3(-1, 0, 0), expected = v3s(0);
-    wrong_solution wrong[4] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
+    wrong_solution wrong[7] = {{{0, 0, 0}, "no 1/r^2: the light's intensity I falls off with the squared distance"},
                                {{0, 0, 0}, "the sign of g flipped, or cos_theta taken as dot(w_light, -w_camera)"},
                                {{0, 0, 0}, "sigma_s of each medium without its density d_k"},
-                               {{0, 0, 0}, "r not clamped: a light nearer than LIGHT_MIN_DISTANCE counts as at that distance"}};
+                               {{0, 0, 0}, "r not clamped: a light nearer than LIGHT_MIN_DISTANCE counts as at that distance"},
+                               {{0, 0, 0}, "the light's L without T_shadow: L = I T_shadow / r^2 (next_light)"},
+                               {{0, 0, 0}, "g ignored: each medium's f_p is Henyey-Greenstein of its own g, not 1 / (4 pi)"},
+                               {{0, 0, 0}, "1/r where 1/r^2 belongs: the light's I falls off with the squared distance"}};
     double d[2] = {0.7, 1.3};
     vr_vec3 sigma_t_a, sigma_t_b, sigma_s_a, sigma_s_b;  /* the scene's: the grader's runs scale them */
     rng rnd = rng_for_pixel(0, 0);
@@ -714,6 +910,10 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
                 scale(sigma_s_b, d[1] * hg_reference(-0.3, dot(w_camera, w_light))));
         wrong[3].value = add(wrong[3].value, mul(f, mul(scale(s->lights[i].intensity, 1 / dot(to_light, to_light)),
                                                         exp_neg(tau))));
+        wrong[4].value = add(wrong[4].value, mul(f, scale(s->lights[i].intensity, 1 / r2)));
+        wrong[6].value = add(wrong[6].value, mul(f, mul(scale(s->lights[i].intensity, 1 / sqrt(r2)), exp_neg(tau))));
+        f = scale(add(scale(sigma_s_a, d[0]), scale(sigma_s_b, d[1])), 1 / (4 * PI));
+        wrong[5].value = add(wrong[5].value, mul(f, mul(scale(s->lights[i].intensity, 1 / r2), exp_neg(tau))));
     }
     assert_true(min3(expected) > 0.01);
     /* and the shadow rays march: with jitter off, the midpoint of each step */
@@ -724,8 +924,17 @@ static void in_scattering_should_match_its_formula_at_a_point(void **state)
         vr_vec3 to_light = sub(s->lights[i].position, x);
         double dist = length(to_light);
         ray r = {x, scale(to_light, 1 / dist)};
-        assert_rgb_near(shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist),
-                        exp_neg(optical_depth(ctx(s), r, 0, dist, 0.3, 0.5)), 1e-12);
+        rng drawing = rnd;  /* what a shadow ray that draws its offset draws */
+        wrong_solution shadow[3] = {
+            {{0, 0, 0}, "the shadow ray marched with the camera's step (march step), not its own shadow_step"},
+            {{0, 0, 0}, "the shadow ray's offset xi drawn with jitter off, where it is 0.5"},
+            {{0, 0, 0}, "T_shadow = exp(+tau): the shadow ray's T is exp(-tau)"}};
+        vr_vec3 tau = tau_summed(s, r, 0, dist, 0.3, 0.5, TAU_RIGHT), T;
+        shadow[0].value = exp_neg(tau_summed(s, r, 0, dist, s->march.step, 0.5, TAU_RIGHT));
+        shadow[1].value = exp_neg(tau_summed(s, r, 0, dist, 0.3, rng_uniform(&drawing), TAU_RIGHT));
+        shadow[2].value = vexp(tau);
+        T = shadow_transmittance(ctx_rr(s, &rnd, 1), x, r.dir, dist);
+        expect_rgb("T_shadow", T, exp_neg(tau), 1e-12, shadow, COUNT(shadow));
     }
     {
         /* and with jitter on, each shadow ray draws its own offset xi: T
@@ -768,15 +977,36 @@ static void lambertian_surface_should_match_closed_form(void **state)
                            "material white diffuse 0.5 0.25 1\n"
                            "box min -10 -1 -10 max 10 0 10 material white\n");
     rng rnd = rng_for_pixel(0, 0);
-    vr_vec3 p = v3(0.5, 0, -0.25), expected = v3s(0);
+    vr_vec3 p = v3(0.5, 0, -0.25), expected = v3s(0), albedo = s->materials[0].albedo;
+    wrong_solution wrong[5] = {
+        {{0, 0, 0}, "cos_theta not clamped: a light behind the surface (cos_theta <= 0) brings nothing"},
+        {{0, 0, 0}, "no cos_theta: Lambert's cosine dot(n, w_light) weights each light's I T / r^2"},
+        {{0, 0, 0}, "cos_theta = dot(n, to_light), to_light not normalised: w_light is its unit vector"},
+        {{0, 0, 0}, "cos_theta = dot(n, -w_light): w_light points from the surface to the light"},
+        {{0, 0, 0}, "the last light alone: shade_surface() sums the light of every light"}};
     int i;
     (void)state;
+    s->lights[3].position = add(p, v3(0, 1, 0));
+    s->lights[4].position = p;  /* (the grader's runs move each light a little) */
     for (i = 0; i < 4; i++) {
         vr_vec3 to_light = sub(s->lights[i].position, p);
         double r2 = dot(to_light, to_light), cos_theta = to_light.y / sqrt(r2);
         if (cos_theta > 0) expected = add(expected, scale(s->lights[i].intensity, cos_theta / r2));
     }
-    assert_rgb_near(radiance(s, ray_of(0.5, 5, -0.25, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI), 1e-12);
+    for (i = 0; i < s->n_lights; i++) {  /* the wrong solutions' sums: nothing shadows a light of the floor's */
+        vr_vec3 to_light = sub(s->lights[i].position, p), I = s->lights[i].intensity;
+        double dist = length(to_light), cos_theta = to_light.y / dist, r2 = max2(dist, LIGHT_MIN_DISTANCE);
+        r2 *= r2;
+        if (dist == 0) continue;
+        wrong[0].value = add(wrong[0].value, scale(I, cos_theta / r2));
+        wrong[1].value = add(wrong[1].value, scale(I, 1 / r2));
+        if (to_light.y > 0) wrong[2].value = add(wrong[2].value, scale(I, to_light.y / r2));
+        if (-cos_theta > 0) wrong[3].value = add(wrong[3].value, scale(I, -cos_theta / r2));
+        if (cos_theta > 0) wrong[4].value = scale(I, cos_theta / r2);
+    }
+    for (i = 0; i < 5; i++) wrong[i].value = scale(mul(albedo, wrong[i].value), 1 / PI);
+    expect_rgb("L", radiance(s, ray_of(0.5, 5, -0.25, 0, -1, 0), &rnd), scale(mul(v3(0.5, 0.25, 1), expected), 1 / PI),
+               1e-12, wrong, COUNT(wrong));
     vr_scene_free(s);
 }
 
@@ -791,8 +1021,12 @@ static void surface_inside_fog_should_be_attenuated_both_ways(void **state)
                            "box min -10 -1 -10 max 10 0 10 material white\n"
                            "box min -10 0.5 -10 max 10 1.5 10 medium fog\n");
     rng rnd = rng_for_pixel(0, 0);
+    vr_vec3 T = exp_neg(add(s->media[0].sigma_a, s->media[0].sigma_s));  /* 1 thick: the grader's runs scale sigma */
+    wrong_solution once = {{0, 0, 0}, "the surface's light attenuated once: t->surface is T_camera times shade_surface()"};
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), v3s(exp(-1.4) * 0.5 / PI * 8 / 4), 1e-12);
+    s->lights[0].position = v3(0, 2, 0);  /* (the grader's runs move each light a little) */
+    once.value = mul(T, scale(mul(s->materials[0].albedo, s->lights[0].intensity), 1 / (4 * PI)));
+    expect_rgb("L", radiance(s, ray_of(0, 5, 0, 0, -1, 0), &rnd), v3s(exp(-1.4) * 0.5 / PI * 8 / 4), 1e-12, &once, 1);
     vr_scene_free(s);
 }
 
@@ -841,9 +1075,14 @@ static void radiance_should_add_attenuated_background(void **state)
                            "medium m sigma_a 0.3 0.5 0.7 sigma_s 0 0 0\n"
                            "box min 0 -1 -1 max 2 1 1 medium m\n");
     rng rnd = rng_for_pixel(0, 0);
+    vr_vec3 tau = scale(s->media[0].sigma_a, 2);  /* the scene's: the grader's runs scale it */
+    wrong_solution wrong[2] = {{{0, 0, 0}, "the background not attenuated: it is seen through the media, T_camera times it"},
+                               {{0, 0, 0}, "T_camera = exp(+tau): the media attenuate the background, T = exp(-tau)"}};
     (void)state;
-    assert_rgb_near(radiance(s, ray_of(-5, 0, 0, 1, 0, 0), &rnd),
-                    mul(v3(0.5, 1, 2), exp_neg(v3(0.6, 1.0, 1.4))), 1e-12);
+    wrong[0].value = s->background;
+    wrong[1].value = mul(s->background, vexp(tau));
+    expect_rgb("L", radiance(s, ray_of(-5, 0, 0, 1, 0, 0), &rnd), mul(v3(0.5, 1, 2), exp_neg(v3(0.6, 1.0, 1.4))), 1e-12,
+               wrong, COUNT(wrong));
     vr_scene_free(s);
 }
 
@@ -1172,29 +1411,97 @@ static void light_cache_should_keep_an_opaque_balls_shadow_in_fog(void **state)
    >>phase
    ---------------------------------------------------------------------- */
 
-/* 2 pi integral_{-1}^{1} f(mu) w(mu) dmu by Simpson's rule with 200000 intervals. */
-static double integrate_over_sphere(double g, int weight_by_cosine)
+/* Henyey-Greenstein as known wrong solutions of phase_hg() write it; and
+   HG_TESTED, phase_hg() itself. */
+enum { HG_SIGN, HG_NO_4PI, HG_NUMERATOR, HG_POWER_1, HG_SQRT, HG_2PI, HG_WRONGS, HG_TESTED = HG_WRONGS };
+static const char *const hg_mistakes[HG_WRONGS] = {
+    "the sign of g cos_theta flipped (cos_theta = dot(w_camera, w_light) is -1 for light going straight on)",
+    "no 1 / (4 pi): f_p integrates to 1 over the sphere",
+    "(1 + g^2) in the numerator, where (1 - g^2) belongs",
+    "pow(denom, 3/2), which is pow(denom, 1) in C (integer division): the exponent is 1.5",
+    "sqrt(denom) alone, where denom^(3/2) = denom sqrt(denom) belongs",
+    "1 / (2 pi) where 1 / (4 pi) belongs"};
+
+static double hg_as(int how, double g, double cos_theta)
+{
+    double denom = 1 + g * g + 2 * g * cos_theta, flipped = 1 + g * g - 2 * g * cos_theta;
+    switch (how) {
+    case HG_SIGN: return (1 - g * g) / (4 * PI * flipped * sqrt(flipped));
+    case HG_NO_4PI: return (1 - g * g) / (denom * sqrt(denom));
+    case HG_NUMERATOR: return (1 + g * g) / (4 * PI * denom * sqrt(denom));
+    case HG_POWER_1: return (1 - g * g) / (4 * PI * denom);
+    case HG_SQRT: return (1 - g * g) / (4 * PI * sqrt(denom));
+    case HG_2PI: return (1 - g * g) / (2 * PI * denom * sqrt(denom));
+    default: return phase_hg(g, cos_theta);
+    }
+}
+
+/* What each wrong solution gives for a value of Henyey-Greenstein, computed
+   by f(how, g, arg) as the test computes the value from phase_hg() (how =
+   HG_TESTED). */
+static void wrong_hg(wrong_number wrong[HG_WRONGS], double (*f)(int how, double g, const void *arg), double g,
+                     const void *arg)
+{
+    int how;
+    for (how = 0; how < HG_WRONGS; how++) {
+        wrong[how].value = f(how, g, arg);
+        wrong[how].mistake = hg_mistakes[how];
+    }
+}
+
+/* 2 pi integral_{-1}^{1} f(mu) w(mu) dmu by Simpson's rule with 200000
+   intervals, w = 1, or -mu where *weight_by_cosine. */
+static double integrate_over_sphere(int how, double g, const void *weight_by_cosine)
 {
     const int n = 200000;
     double sum = 0, h = 2.0 / n;
     int i;
     for (i = 0; i <= n; i++) {
-        double mu = -1 + i * h, f = phase_hg(g, mu) * (weight_by_cosine ? -mu : 1);
+        double mu = -1 + i * h, f = hg_as(how, g, mu) * (*(const int *)weight_by_cosine ? -mu : 1);
         sum += f * (i == 0 || i == n ? 1 : (i % 2 ? 4 : 2));
     }
     return 2 * PI * sum * h / 3;
 }
 
+static double hg_at(int how, double g, const void *cos_theta) { return hg_as(how, g, *(const double *)cos_theta); }
+
 static void phase_functions_should_integrate_to_one(void **state)
 {
+    static const int unweighted = 0;
     int k;
     (void)state;
     for (k = -9; k <= 9; k++) {
-        double g = k / 10.0 + drawn(-0.04, 0.04);
-        assert_near(integrate_over_sphere(g, 0), 1.0, 1e-6);
-        probe_value("phase_hg(g, cos_theta) at a drawn cos_theta", phase_hg(g, drawn(-1, 1)), 1e-12);
+        double g = k / 10.0 + drawn(-0.04, 0.04), cos_theta;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, integrate_over_sphere, g, &unweighted);
+        expect_near("the integral of phase_hg(g, .) over the sphere", integrate_over_sphere(HG_TESTED, g, &unweighted),
+                    1.0, 1e-6, wrong, COUNT(wrong));
+        cos_theta = drawn(-1, 1);
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, cos_theta) at a drawn cos_theta", phase_hg(g, cos_theta), 1e-12, wrong, COUNT(wrong));
     }
-    assert_near(4 * PI * phase_isotropic(), 1.0, 1e-15);
+    {
+        wrong_number wrong[3] = {{2, "1 / (2 pi) where 1 / (4 pi) belongs"},
+                                 {PI * PI, "1.0 / 4 * PI, which is pi / 4: 1 / (4 pi) is 1.0 / (4 * PI)"},
+                                 {4 * PI, "1, without 1 / (4 pi): f_p integrates to 1 over the sphere"}};
+        expect_near("4 pi phase_isotropic()", 4 * PI * phase_isotropic(), 1.0, 1e-15, wrong, COUNT(wrong));
+    }
+}
+
+/* The midpoint sum over a 2D (theta, phi) grid of directions w of
+   f_p(g, dot(w_camera, w)) sin(theta) dtheta dphi. */
+static double sum_over_directions(int how, double g, const void *w_camera)
+{
+    const int n_theta = 800, n_phi = 400;
+    double sum = 0;
+    int i, j;
+    for (i = 0; i < n_theta; i++)
+        for (j = 0; j < n_phi; j++) {
+            double theta = (i + 0.5) * PI / n_theta, phi = (j + 0.5) * 2 * PI / n_phi;
+            vr_vec3 w = v3(sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta));
+            sum += hg_as(how, g, dot(*(const vr_vec3 *)w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
+        }
+    return sum;
 }
 
 static void phase_should_integrate_to_one_over_directions(void **state)
@@ -1203,35 +1510,33 @@ static void phase_should_integrate_to_one_over_directions(void **state)
        convention, not only the 1D formula, integrates to 1 */
     static const double gs[] = {-0.5, 0, 0.3, 0.7};
     vr_vec3 w_camera = normalize(v3(0.3, -0.5, 0.8));
-    const int n_theta = 800, n_phi = 400;
     size_t gi;
     (void)state;
     for (gi = 0; gi < COUNT(gs); gi++) {
-        double sum = 0, g = gs[gi] + drawn(-0.04, 0.04);
-        int i, j;
-        for (i = 0; i < n_theta; i++)
-            for (j = 0; j < n_phi; j++) {
-                double theta = (i + 0.5) * PI / n_theta, phi = (j + 0.5) * 2 * PI / n_phi;
-                vr_vec3 w = v3(sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta));
-                sum += phase_hg(g, dot(w_camera, w)) * sin(theta) * (PI / n_theta) * (2 * PI / n_phi);
-            }
-        assert_near(sum, 1.0, 1e-4);
-        probe_value("phase_hg(g, dot(w_camera, w_light)) at a drawn w_light",
-                    phase_hg(g, dot(w_camera, normalize(v3(drawn(-1, 1), drawn(-1, 1), drawn(-1, 1))))), 1e-12);
+        double g = gs[gi] + drawn(-0.04, 0.04), cos_theta;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, sum_over_directions, g, &w_camera);
+        expect_near("the sum of phase_hg(g, dot(w_camera, w)) over directions w",
+                    sum_over_directions(HG_TESTED, g, &w_camera), 1.0, 1e-4, wrong, COUNT(wrong));
+        cos_theta = dot(w_camera, normalize(v3(drawn(-1, 1), drawn(-1, 1), drawn(-1, 1))));
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, dot(w_camera, w_light)) at a drawn w_light", phase_hg(g, cos_theta), 1e-12, wrong,
+                     COUNT(wrong));
     }
 }
 
 static void hg_mean_cosine_should_equal_g(void **state)
 {
+    static const int weighted = 1;
     int k;
     (void)state;
     /* mean of the deflection cosine, -dot(w_camera, w_light) */
     for (k = -9; k <= 9; k++) {
-        double g = k / 10.0 + drawn(-0.04, 0.04), mean = integrate_over_sphere(g, 1);
-        if (k != 0 && fabs(mean + g) <= 1e-6)
-            fail_msg("the mean cosine of phase_hg(%g, .) is %.6g, expected %g: probably the sign of g cos_theta flipped"
-                     " (cos_theta = dot(w_camera, w_light) is -1 for light going straight on)", g, mean, g);
-        assert_near(mean, g, 1e-6);
+        double g = k / 10.0 + drawn(-0.04, 0.04);
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, integrate_over_sphere, g, &weighted);
+        expect_near("the mean cosine of phase_hg(g, .)", integrate_over_sphere(HG_TESTED, g, &weighted), g, 1e-6, wrong,
+                    COUNT(wrong));
     }
 }
 
@@ -1253,9 +1558,12 @@ static void positive_g_should_scatter_forward(void **state)
     assert_true(phase_hg(-0.7, 1) > 100 * phase_hg(-0.7, -1));
     assert_near(phase_hg(0.7, -1), phase_hg(-0.7, 1), 1e-12);  /* mirror symmetry */
     {
-        double g = drawn(0.2, 0.9);
-        probe_value("phase_hg(g, -1) at a drawn g", phase_hg(g, -1), 1e-12);
-        probe_value("phase_hg(-g, -1) at a drawn g", phase_hg(-g, -1), 1e-12);
+        double g = drawn(0.2, 0.9), cos_theta = -1;
+        wrong_number wrong[HG_WRONGS];
+        wrong_hg(wrong, hg_at, g, &cos_theta);
+        graded_value("phase_hg(g, -1) at a drawn g", phase_hg(g, -1), 1e-12, wrong, COUNT(wrong));
+        wrong_hg(wrong, hg_at, -g, &cos_theta);
+        graded_value("phase_hg(-g, -1) at a drawn g", phase_hg(-g, -1), 1e-12, wrong, COUNT(wrong));
     }
 }
 
@@ -1322,31 +1630,84 @@ static void surfaces_should_be_hit_from_inside_with_a_facing_normal(void **state
    >>density
    ---------------------------------------------------------------------- */
 
+/* The puff as known wrong solutions of puff_profile() compute it, at p
+   relative to o's centre. */
+enum { PUFF_NOT_SQUARED, PUFF_LINEAR_R, PUFF_RADIUS_NOT_SQUARED, PUFF_NO_RADIUS, PUFF_FULL_EXTENTS, PUFF_NOT_CLAMPED,
+       PUFF_WRONGS };
+static const char *const puff_mistakes[PUFF_WRONGS] = {
+    "(1 - r^2) not squared: the puff is (1 - r^2)^2",
+    "(1 - r)^2 where (1 - r^2)^2 belongs",
+    "r^2 = |p|^2 / R, where R^2 belongs",
+    "r = |p| not divided by the radius R",
+    "the box divided by its full extents, where its half extents belong (in_half_extents)",
+    "not 0 outside (r >= 1), where (1 - r^2)^2 grows again"};
+
+static double puff_as(int how, const vr_object *o, vr_vec3 p)
+{
+    double r2;
+    if (o->shape == VR_SPHERE) {
+        double R2 = how == PUFF_RADIUS_NOT_SQUARED ? o->radius : how == PUFF_NO_RADIUS ? 1 : o->radius * o->radius;
+        r2 = dot(p, p) / R2;
+    } else {
+        vr_vec3 h = scale(sub(o->max, o->min), how == PUFF_FULL_EXTENTS ? 1 : 0.5), q = v3(p.x / h.x, p.y / h.y, p.z / h.z);
+        r2 = dot(q, q);
+    }
+    if (!(r2 < 1) && how != PUFF_NOT_CLAMPED) return 0;
+    if (how == PUFF_NOT_SQUARED) return 1 - r2;
+    if (how == PUFF_LINEAR_R) return (1 - sqrt(r2)) * (1 - sqrt(r2));
+    return (1 - r2) * (1 - r2);
+}
+
+static void wrong_puffs(wrong_number wrong[PUFF_WRONGS], const vr_object *o, vr_vec3 x)
+{
+    int how;
+    for (how = 0; how < PUFF_WRONGS; how++) {
+        wrong[how].value = puff_as(how, o, sub(x, o->center));
+        wrong[how].mistake = puff_mistakes[how];
+    }
+}
+
+/* assert_near(density_at(x), expected, tol) for a puff of object o, naming
+   the wrong solutions of puff_profile(). */
+static void expect_puff(const vr_medium *m, const vr_object *o, vr_vec3 x, double expected, double tol)
+{
+    char what[96];
+    wrong_number wrong[PUFF_WRONGS];
+    snprintf(what, sizeof what, "the puff at (%g, %g, %g)", x.x, x.y, x.z);
+    wrong_puffs(wrong, o, x);
+    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, COUNT(wrong));
+}
+
 static void puff_should_be_one_at_the_centre_and_zero_at_the_boundary(void **state)
 {
     vr_scene *s = scene_of("camera eye 0 0 5 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
                            "sphere center 1 2 3 radius 2 medium m\nbox min 0 0 0 max 2 4 8 medium m\n");
     const vr_object *sphere = &s->objects[0], *box = &s->objects[1];
+    wrong_number wrong[PUFF_WRONGS];
+    vr_vec3 x;
     (void)state;
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(1, 2, 3)), 1, 0);
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(2, 2, 3)), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
-    assert_near(density_at(NULL, &s->media[0], sphere, v3(3, 2, 3)), 0, 0);
-    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 4)), 1, 0);
-    assert_near(density_at(NULL, &s->media[0], box, v3(1, 2, 8)), 0, 0);   /* on a face */
-    assert_near(density_at(NULL, &s->media[0], box, v3(0.5, 2, 4)), 0.5625, 1e-15);
-    probe_value("the sphere's puff at a drawn point",
-                density_at(NULL, &s->media[0], sphere, v3(drawn(-1, 3), drawn(0, 4), drawn(1, 5))), 1e-12);
-    probe_value("the box's puff at a drawn point",
-                density_at(NULL, &s->media[0], box, v3(drawn(0, 2), drawn(0, 4), drawn(0, 8))), 1e-12);
+    expect_puff(&s->media[0], sphere, v3(1, 2, 3), 1, 0);
+    expect_puff(&s->media[0], sphere, v3(2, 2, 3), 0.5625, 1e-15);  /* r = 1/2: (3/4)^2 */
+    expect_puff(&s->media[0], sphere, v3(3, 2, 3), 0, 0);
+    expect_puff(&s->media[0], box, v3(1, 2, 4), 1, 0);
+    expect_puff(&s->media[0], box, v3(1, 2, 8), 0, 0);   /* on a face */
+    expect_puff(&s->media[0], box, v3(0.5, 2, 4), 0.5625, 1e-15);
+    x = v3(drawn(-1, 3), drawn(0, 4), drawn(1, 5));
+    wrong_puffs(wrong, sphere, x);
+    graded_value("the sphere's puff at a drawn point", density_at(NULL, &s->media[0], sphere, x), 1e-12, wrong,
+                 COUNT(wrong));
+    x = v3(drawn(0, 2), drawn(0, 4), drawn(0, 8));
+    wrong_puffs(wrong, box, x);
+    graded_value("the box's puff at a drawn point", density_at(NULL, &s->media[0], box, x), 1e-12, wrong, COUNT(wrong));
     vr_scene_free(s);
     /* a box away from the origin, half extents 2, 3, 4 about (1, 4, 6): off
        its axes q = (0.5, 0.5, 0.25) gives (1 - 0.5625)^2; a corner, where
        |q| > 1 (here 1.22), is 0 */
     s = scene_of("camera eye 0 0 5 target 0 0 0\nmedium m sigma_a 1 1 1 sigma_s 0 0 0 density puff\n"
                  "box min -1 1 2 max 3 7 10 medium m\n");
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2, 5.5, 7)), 0.4375 * 0.4375, 1e-15);
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(2.6, 6.1, 7.2)), 0, 0);
-    assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(0, 2.5, 5)), 0.4375 * 0.4375, 1e-15);
+    expect_puff(&s->media[0], &s->objects[0], v3(2, 5.5, 7), 0.4375 * 0.4375, 1e-15);
+    expect_puff(&s->media[0], &s->objects[0], v3(2.6, 6.1, 7.2), 0, 0);
+    expect_puff(&s->media[0], &s->objects[0], v3(0, 2.5, 5), 0.4375 * 0.4375, 1e-15);
     vr_scene_free(s);
 }
 
@@ -2415,6 +2776,69 @@ static void bad_grid_files_should_be_refused_with_a_reason(void **state)
     }
 }
 
+/* A grid's trilinear interpolation at x, as known wrong solutions of
+   grid_lookup() compute it, for voxel values v (x fastest) of n voxels
+   over the box [lo, hi]: g = (x - lo) / (hi - lo) n - 1/2 clamped to
+   [0, n - 1], mixed between voxels i0 = min(floor(g), n - 2) and i0 + 1 by
+   f = g - i0, along x, then y, then z. */
+enum { GRID_NO_OFFSET, GRID_CORNERS, GRID_NEAREST, GRID_WEIGHTS_SWAPPED, GRID_XZ_SWAPPED, GRID_WRONGS };
+static const char *const grid_mistakes[GRID_WRONGS] = {
+    "g without its -1/2: the values sit at the voxel centres",
+    "g = (n - 1) (x - min) / (max - min): the values sit at the voxel centres, not the corners",
+    "no interpolation: voxel i0's value, where the mix of the eight around x belongs",
+    "the weights swapped: voxel i0 + 1 weighs f = g - i0, voxel i0 weighs 1 - f",
+    "x and z swapped in the index v[x + nx (y + ny z)]"};
+
+static double grid_as(int how, const float *v, const int32_t n[3], vr_vec3 lo, vr_vec3 hi, vr_vec3 x)
+{
+    long i0[3], i1[3];
+    double f[3], c[2][2];
+    int a, dy, dz;
+    for (a = 0; a < 3; a++) {
+        double t = (axis(x, a) - axis(lo, a)) / (axis(hi, a) - axis(lo, a));
+        double g = how == GRID_CORNERS ? t * (n[a] - 1) : how == GRID_NO_OFFSET ? t * n[a] : t * n[a] - 0.5;
+        g = g < 0 ? 0 : g > n[a] - 1 ? n[a] - 1 : g;
+        i0[a] = (long)g;
+        if (i0[a] + 1 >= n[a]) i0[a] = n[a] > 1 ? n[a] - 2 : 0;
+        i1[a] = n[a] > 1 ? i0[a] + 1 : 0;
+        f[a] = how == GRID_NEAREST ? 0 : how == GRID_WEIGHTS_SWAPPED ? 1 - (g - (double)i0[a]) : g - (double)i0[a];
+    }
+    for (dz = 0; dz < 2; dz++)
+        for (dy = 0; dy < 2; dy++) {
+            long j = dy ? i1[1] : i0[1], k = dz ? i1[2] : i0[2], at[2];
+            int e;
+            for (e = 0; e < 2; e++) {
+                long i = e ? i1[0] : i0[0];
+                at[e] = how == GRID_XZ_SWAPPED ? k + n[2] * (j + n[1] * i) : i + n[0] * (j + n[1] * k);
+            }
+            c[dz][dy] = lerp(v[at[0]], v[at[1]], f[0]);
+        }
+    return lerp(lerp(c[0][0], c[0][1], f[1]), lerp(c[1][0], c[1][1], f[1]), f[2]);
+}
+
+/* What the wrong solutions give for m's grid of the values v, held by o, at x. */
+static void wrong_grids(wrong_number wrong[GRID_WRONGS], const vr_medium *m, const vr_object *o, const float *v,
+                        vr_vec3 x)
+{
+    int how;
+    for (how = 0; how < GRID_WRONGS; how++) {
+        wrong[how].value = m->density.scale * grid_as(how, v, m->density.grid_size, o->min, o->max, x);
+        wrong[how].mistake = grid_mistakes[how];
+    }
+}
+
+/* assert_near(density_at(x), expected, tol) for the grid of the values v
+   held by o, naming the wrong solutions of grid_lookup(). */
+static void expect_grid(const vr_medium *m, const vr_object *o, const float *v, vr_vec3 x, double expected,
+                        double tol)
+{
+    char what[96];
+    wrong_number wrong[GRID_WRONGS];
+    snprintf(what, sizeof what, "the grid's density at (%g, %g, %g)", x.x, x.y, x.z);
+    wrong_grids(wrong, m, o, v, x);
+    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, COUNT(wrong));
+}
+
 static void grid_should_interpolate_between_voxel_centres(void **state)
 {
     /* a 2x2x2 grid over the box [0, 2]^3: centres at 0.5 and 1.5 */
@@ -2424,6 +2848,7 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     const vr_medium *m;
     const vr_object *o;
     int32_t size[3] = {2, 2, 2};
+    int i;
     (void)state;
     snprintf(path, sizeof path, "%s/ramp.vol", tmpdir);
     write_grid_file(path, "VOL", 3, 1, size, 1, values, 8);
@@ -2432,15 +2857,19 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     s = scene_of(scene);
     m = &s->media[0];
     o = &s->objects[0];
-    assert_near(density_at(NULL, m, o, v3(0.5, 0.5, 0.5)), 2 * 0, 1e-12);      /* centres: the values */
-    assert_near(density_at(NULL, m, o, v3(1.5, 0.5, 0.5)), 2 * 1, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(1.5, 1.5, 1.5)), 2 * 7, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(1, 1, 1)), 2 * 3.5, 1e-12);          /* midpoint: the mean */
-    assert_near(density_at(NULL, m, o, v3(1, 0.5, 1.5)), 2 * 4.5, 1e-12);
-    assert_near(density_at(NULL, m, o, v3(0.1, 0.2, 0.0)), 2 * 0, 1e-12);      /* edges: clamped */
-    assert_near(density_at(NULL, m, o, v3(2, 1, 0.3)), 2 * (1 + 2 * 0.5), 1e-12);
-    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
-    probe_value("the density at a drawn point", density_at(NULL, m, o, v3(drawn(0, 2), drawn(0, 2), drawn(0, 2))), 1e-12);
+    expect_grid(m, o, values, v3(0.5, 0.5, 0.5), 2 * 0, 1e-12);      /* centres: the values */
+    expect_grid(m, o, values, v3(1.5, 0.5, 0.5), 2 * 1, 1e-12);
+    expect_grid(m, o, values, v3(1.5, 1.5, 1.5), 2 * 7, 1e-12);
+    expect_grid(m, o, values, v3(1, 1, 1), 2 * 3.5, 1e-12);          /* midpoint: the mean */
+    expect_grid(m, o, values, v3(1, 0.5, 1.5), 2 * 4.5, 1e-12);
+    expect_grid(m, o, values, v3(0.1, 0.2, 0.0), 2 * 0, 1e-12);      /* edges: clamped */
+    expect_grid(m, o, values, v3(2, 1, 0.3), 2 * (1 + 2 * 0.5), 1e-12);
+    for (i = 0; i < 2; i++) {
+        vr_vec3 x = v3(drawn(0, 2), drawn(0, 2), drawn(0, 2));
+        wrong_number wrong[GRID_WRONGS];
+        wrong_grids(wrong, m, o, values, x);
+        graded_value("the density at a drawn point", density_at(NULL, m, o, x), 1e-12, wrong, COUNT(wrong));
+    }
     vr_scene_free(s);
     unlink(path);
 }
@@ -2492,11 +2921,16 @@ static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void *
         for (p = 0; p < COUNT(points); p++) {
             double g[3];
             for (a = 0; a < 3; a++) g[a] = (points[p][a] - lo[a]) / (hi[a] - lo[a]) * n[a] - 0.5;
-            assert_near(density_at(NULL, &s->media[0], &s->objects[0], v3(points[p][0], points[p][1], points[p][2])),
+            expect_grid(&s->media[0], &s->objects[0], values, v3(points[p][0], points[p][1], points[p][2]),
                         squares_interpolated(g, n), 1e-9);
         }
-        probe_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0],
-                    v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12))), 1e-9);
+        {
+            vr_vec3 x = v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12));
+            wrong_number wrong[GRID_WRONGS];
+            wrong_grids(wrong, &s->media[0], &s->objects[0], values, x);
+            graded_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0], x), 1e-9, wrong,
+                         COUNT(wrong));
+        }
         vr_scene_free(s);
         unlink(path);
     }
@@ -3152,6 +3586,42 @@ static vr_vec3 in_frame(vr_vec3 u, vr_vec3 v, vr_vec3 w, double cos_theta, doubl
    expecting fewer than 5 pooled into one; Pearson's chi-square and its
    p-value against a significance level of 1%, Sidak-corrected for the five
    values of g. Also: hg_pdf equals hg_eval, and both integrate to 1. */
+/* hg_sample_mu() as known wrong solutions write it. */
+enum { HG_MU_SIGN_OF_G, HG_MU_NEGATED, HG_MU_ISOTROPIC, HG_MU_NOT_SQUARED, HG_MU_WRONGS };
+static const char *const hg_mu_mistakes[HG_MU_WRONGS] = {
+    "g's sign flipped: g > 0 scatters forward, mu near 1",
+    "mu negated: mu is the cosine of the deflection, 1 straight on (-cos_theta of >>phase)",
+    "g ignored: mu = 2 xi - 1 is isotropic",
+    "((1 - g^2) / (1 - g + 2 g xi)) not squared in mu = (1 + g^2 - (...)^2) / (2 g)"};
+
+static double hg_mu_as(int how, double g, double xi)
+{
+    double c = 2 * xi - 1, a, mu;
+    if (how == HG_MU_SIGN_OF_G) g = -g;
+    a = 1 + g * c;
+    mu = (2 * c * (1 + g * g) + g * (3 + c * c) + g * g * g * (c * c - 1)) / (2 * a * a);
+    if (how == HG_MU_NEGATED) mu = -mu;
+    if (how == HG_MU_ISOTROPIC) mu = c;
+    if (how == HG_MU_NOT_SQUARED) mu = (1 + g * g - (1 - g * g) / (1 - g + 2 * g * xi)) / (2 * g);
+    return mu < -1 ? -1 : mu > 1 ? 1 : mu;
+}
+
+/* A mean of standard error se that the grader z-tests against the
+   solution's (probe_mean), and what wrong solutions give for it with the
+   same random numbers; in this build, the mistakes of those that mean
+   is (for a message), or NULL. */
+static const char *mean_and_mistakes(const char *what, double mean, double se, const wrong_number *wrong, int n_wrong)
+{
+#ifdef VR_PROBE
+    probe_mean(what, mean, se);
+    probe_wrong_numbers(se, wrong, n_wrong);
+    return NULL;
+#else
+    (void)what, (void)se;
+    return matching_mistakes(mean, NAN, 0, wrong, n_wrong);
+#endif
+}
+
 #define HG_COS_BINS 20
 #define HG_PHI_BINS 40
 #define HG_SAMPLES  200000
@@ -3167,8 +3637,11 @@ static void hg_sampling_should_follow_its_pdf(void **state)
     for (i = 0; i < COUNT(g); i++) {
         static double observed[HG_COS_BINS * HG_PHI_BINS], expected[HG_COS_BINS * HG_PHI_BINS];
         double chi2 = 0, pooled_o = 0, pooled_e = 0, total = 0, p, gi = g[i] + drawn(-0.04, 0.04);
+        double sum = 0, sum2 = 0, mean;
+        wrong_number wrong[HG_MU_WRONGS];
+        const char *mistake;
         rng rnd = rng_for_pixel(7, i);
-        int b, a, kept = 0, n;
+        int b, a, kept = 0, n, how;
         for (b = 0; b < HG_COS_BINS * HG_PHI_BINS; b++) {
             int ic = b / HG_PHI_BINS, ip = b % HG_PHI_BINS, sc, sp;
             double c0 = -1 + 2.0 * ic / HG_COS_BINS, dc = 2.0 / HG_COS_BINS / HG_SIMPSON_COS;
@@ -3186,6 +3659,10 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             expected[b] *= HG_SAMPLES;
         }
         assert_near(total, 1, 1e-3);  /* the pdf integrates to 1 */
+        for (how = 0; how < HG_MU_WRONGS; how++) {
+            wrong[how].value = 0;
+            wrong[how].mistake = hg_mu_mistakes[how];
+        }
         for (n = 0; n < HG_SAMPLES; n++) {
             double xi1 = rng_uniform(&rnd), xi2 = rng_uniform(&rnd);
             vr_vec3 dir = hg_sample(gi, w, xi1, xi2);
@@ -3193,7 +3670,15 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             int ic = (int)((cos_theta + 1) / 2 * HG_COS_BINS), ip = (int)((phi < 0 ? phi + 2 * PI : phi) / (2 * PI) * HG_PHI_BINS);
             if (!(fabs(length(dir) - 1) <= 1e-12)) fail_msg("g %g: a sampled direction of length %.17g", gi, length(dir));
             observed[(ic < HG_COS_BINS ? ic : HG_COS_BINS - 1) * HG_PHI_BINS + (ip < HG_PHI_BINS ? ip : HG_PHI_BINS - 1)]++;
+            sum += cos_theta;
+            sum2 += cos_theta * cos_theta;
+            for (how = 0; how < HG_MU_WRONGS; how++) wrong[how].value -= hg_mu_as(how, gi, xi1) / HG_SAMPLES;
         }
+        /* the mean cosine (-g) of the directions, and the wrong solutions' of
+           the same xi (cos_theta = -mu about -w_camera) */
+        mean = sum / HG_SAMPLES;
+        mistake = mean_and_mistakes("the mean cosine of the sampled directions", mean,
+                                    sqrt(fmax(0, sum2 / HG_SAMPLES - mean * mean) / HG_SAMPLES), wrong, COUNT(wrong));
         for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) probe_count("g", observed[a], expected[a]);
         for (a = 0; a < HG_COS_BINS * HG_PHI_BINS; a++) {
             if (expected[a] < 5) {
@@ -3208,11 +3693,13 @@ static void hg_sampling_should_follow_its_pdf(void **state)
             chi2 += (pooled_o - pooled_e) * (pooled_o - pooled_e) / pooled_e;
             kept++;
         } else {
-            check_noisy(pooled_o <= 10, "g %g: %g samples where the pdf expects %g", gi, pooled_o, pooled_e);
+            check_noisy(pooled_o <= 10, "g %g: %g samples where the pdf expects %g%s%s", gi, pooled_o, pooled_e,
+                        mistake ? ": probably " : "", mistake ? mistake : "");
         }
         p = chi_square_p_value(chi2, kept - 1);
-        check_noisy(p > alpha, "g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g", gi, chi2, kept, p, alpha);
-        (void)p, (void)alpha;
+        check_noisy(p > alpha, "g %g: chi^2 = %.1f over %d bins, p = %.3g < %.3g%s%s", gi, chi2, kept, p, alpha,
+                    mistake ? ": probably " : "", mistake ? mistake : "");
+        (void)p, (void)alpha, (void)mistake;
     }
 }
 
@@ -3485,6 +3972,128 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
    channel's transmittance. The cases: grey, chromatic, thin (a majorant
    below 1), and a second, constant medium overlapping the puff (the
    decision between two media). */
+/* collision_event() as known wrong solutions write it, each one change
+   to its decision: the test's own copy of the decision of spectral
+   tracking, for the flights of wrong_flight_mean. (Other probabilities,
+   such as a P_s,k without its d_k, are no such mistake: with the weight
+   sigma_e / (sigma_bar P_e) any that are above 0 where sigma_e is keep the
+   estimate unbiased.) */
+enum { EVENT_SIGMA_N_IS_SIGMA_BAR, EVENT_ABSORPTION_NULL, EVENT_XI_UNSCALED, EVENT_NO_WEIGHT, EVENT_WRONGS };
+static const char *const event_mistakes[EVENT_WRONGS] = {
+    "sigma_n = sigma_bar, where the null coefficient is sigma_bar - sigma_t",
+    "an absorption taken as a null collision: absorption ends the path",
+    "xi not scaled by the sum of the probabilities (xi *= total)",
+    "beta not weighted by sigma_e / (sigma_bar P_e), which keeps each channel unbiased"};
+
+static int event_as(int how, const march *m, const double *d, vr_vec3 sigma_t, double sigma_bar, vr_vec3 *beta,
+                    double xi)
+{
+    vr_vec3 sigma_a = v3s(0), sigma_n;
+    double P_s[VR_MAX_OBJECTS], P_a, P_n, total;
+    int k;
+    for (k = 0; k < m->n; k++) sigma_a = add(sigma_a, scale(m->medium[k]->sigma_a, d[k]));
+    sigma_n = how == EVENT_SIGMA_N_IS_SIGMA_BAR ? v3s(sigma_bar) : sub(v3s(sigma_bar), sigma_t);
+    sigma_n = v3(max2(sigma_n.x, 0), max2(sigma_n.y, 0), max2(sigma_n.z, 0));
+    P_a = max3(mul(*beta, sigma_a));
+    P_n = max3(mul(*beta, sigma_n));
+    total = P_a + P_n;
+    for (k = 0; k < m->n; k++) total += P_s[k] = d[k] * max3(mul(*beta, m->medium[k]->sigma_s));
+    if (!(total > 0)) return COLLISION_ABSORBED;
+    if (how != EVENT_XI_UNSCALED) xi *= total;
+    if (xi < P_a) return how == EVENT_ABSORPTION_NULL ? COLLISION_NULL : COLLISION_ABSORBED;
+    xi -= P_a;
+    for (k = 0; k < m->n; k++) {
+        if (xi < P_s[k]) {
+            if (how != EVENT_NO_WEIGHT)
+                *beta = scale(mul(*beta, scale(m->medium[k]->sigma_s, d[k])), total / (sigma_bar * P_s[k]));
+            return k;
+        }
+        xi -= P_s[k];
+    }
+    if (!(P_n > 0)) return COLLISION_ABSORBED;
+    if (how != EVENT_NO_WEIGHT) *beta = scale(mul(*beta, sigma_n), total / (sigma_bar * P_n));
+    return COLLISION_NULL;
+}
+
+/* A free flight decided by event_as: the tentative collisions of track()
+   (given code, as free_flight() walks them, drawing the same random
+   numbers), the densities the test's own (constant or puff). */
+typedef struct {
+    rng    *rnd;
+    vr_vec3 beta;
+    int     how;
+} wrong_flight;
+
+/* d of a constant medium, or of a puff held by a sphere */
+static double own_density(const vr_medium *m, const vr_object *o, vr_vec3 x)
+{
+    vr_vec3 p = sub(x, o->center);
+    double r2 = dot(p, p) / (o->radius * o->radius);
+    if (m->density.kind == VR_DENSITY_CONSTANT) return 1;
+    return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
+}
+
+static int wrong_flight_collide(void *est, const march *m, double t, const majorant *maj)
+{
+    wrong_flight *f = est;
+    double d[VR_MAX_OBJECTS];
+    vr_vec3 x = ray_at(m->r, t), sigma_t = v3s(0);
+    int k;
+    for (k = 0; k < m->n; k++) {
+        d[k] = own_density(m->medium[k], m->object[k], x);
+        sigma_t = add(sigma_t, scale(add(m->medium[k]->sigma_a, m->medium[k]->sigma_s), d[k]));
+    }
+    return event_as(f->how, m, d, sigma_t, maj->sigma_bar, &f->beta, rng_uniform(f->rnd)) == COLLISION_NULL;
+}
+
+/* The mean over n flights along r, drawn from rnd, of beta for a flight
+   that leaves and 0 for one that ends, as wrong solution how decides. */
+static vr_vec3 wrong_flight_mean(const vr_scene *s, ray r, rng rnd, int n, int how)
+{
+    render_context c = context_of(s, NULL, NULL);
+    wrong_flight f;
+    tracker tr = {wrong_flight_collide, NULL, NULL, NULL};
+    vr_vec3 sum = v3s(0);
+    int i;
+    f.rnd = &rnd;
+    f.how = how;
+    tr.est = &f;
+    for (i = 0; i < n; i++) {
+        f.beta = v3s(1);
+        if (track(&c, r, 0, INFINITY, &rnd, &tr)) sum = add(sum, f.beta);
+    }
+    return scale(sum, 1.0 / n);
+}
+
+/* assert_estimate_unbiased(e, expected, what), whose message names the
+   mistake of the wrong solution whose mean, of the same random numbers,
+   the estimate's is; the grader's build writes each wrong solution's mean
+   after the estimate's (W lines after its S lines). */
+static void expect_unbiased(const estimate *e, vr_vec3 expected, const char *what, const wrong_solution *wrong,
+                            int n_wrong)
+{
+    vr_vec3 mean = scale(e->sum, 1.0 / e->n);
+    int c, i;
+#ifdef VR_PROBE
+    assert_estimate_unbiased(e, expected, what);
+    for (i = 0; i < n_wrong; i++) {
+        probe_line('W', 0, wrong[i].value.x, wrong[i].mistake);
+        probe_line('W', 0, wrong[i].value.y, wrong[i].mistake);
+        probe_line('W', 0, wrong[i].value.z, wrong[i].mistake);
+    }
+    (void)mean, (void)c;
+    return;
+#endif
+    for (c = 0; c < 3; c++)
+        if (!(fabs(estimate_z(e, c, axis(expected, c))) < 4.5))
+            for (i = 0; i < n_wrong; i++)
+                if (rgb_close(mean, wrong[i].value, 1e-9))
+                    fail_msg("%s, channel %d: mean %.6g, expected %.6g (z = %.2f over %ld samples): probably %s", what, c,
+                             axis(mean, c), axis(expected, c), estimate_z(e, c, axis(expected, c)), e->n,
+                             wrong[i].mistake);
+    assert_estimate_unbiased(e, expected, what);
+}
+
 static void delta_tracking_transmittance_should_be_unbiased(void **state)
 {
     static const char *const scenes[] = {
@@ -3502,7 +4111,8 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
         rng rnd = rng_for_pixel(13, i);
         estimate e;
         vr_vec3 tau = v3s(0), T;
-        int n, o;
+        wrong_solution wrong[EVENT_WRONGS];
+        int n, o, how;
         snprintf(text, sizeof text, "camera eye 0 0 -5 target 0 0 0\n%ssphere center 0 0 0 radius 1 medium m\n", scenes[i]);
         s = scene_of(text);
         for (o = 0; o < s->n_objects; o++) {  /* Simpson's rule along each sphere's chord */
@@ -3526,7 +4136,11 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
             int end = free_flight(ctx(s), r, INFINITY, &beta, &L_e, &rnd, &t, &g, &collisions);
             estimate_add(&e, end == FLIGHT_LEAVES ? beta : v3s(0));
         }
-        assert_estimate_unbiased(&e, T, scenes[i]);
+        for (how = 0; how < EVENT_WRONGS; how++) {
+            wrong[how].value = wrong_flight_mean(s, r, rng_for_pixel(13, i), 20000, how);
+            wrong[how].mistake = event_mistakes[how];
+        }
+        expect_unbiased(&e, T, scenes[i], wrong, COUNT(wrong));
         vr_scene_free(s);
     }
 }
