@@ -308,7 +308,7 @@ enum {
 static vr_vec3 tau_summed(const vr_scene *s, ray r, double t_min, double t_max, double dt, double xi, int how)
 {
     render_context c = context_of(s, NULL, NULL);
-    vr_vec3 tau = v3s(0);
+    vr_vec3 sum = v3s(0);
     march m;
     march_begin(&m, &c, r, t_min, t_max, dt, xi, 1);
     while (march_next(&m)) {
@@ -320,9 +320,9 @@ static vr_vec3 tau_summed(const vr_scene *s, ray r, double t_min, double t_max, 
             sigma = add(sigma, scale(how == TAU_SIGMA_A ? med->sigma_a : add(med->sigma_a, med->sigma_s), d_k));
         }
         step = scale(sigma, how == TAU_DT_FOR_DZ ? m.step : m.dz);
-        tau = how == TAU_LAST_STEP ? step : how == TAU_SIGNED ? sub(tau, step) : add(tau, step);
+        sum = how == TAU_LAST_STEP ? step : how == TAU_SIGNED ? sub(sum, step) : add(sum, step);
     }
-    return tau;
+    return sum;
 }
 
 /* What those wrong solutions give for tau along r, or for T = exp(-tau). */
@@ -2776,11 +2776,13 @@ static void bad_grid_files_should_be_refused_with_a_reason(void **state)
     }
 }
 
-/* A grid's trilinear interpolation at x, as known wrong solutions of
-   grid_lookup() compute it, for voxel values v (x fastest) of n voxels
-   over the box [lo, hi]: g = (x - lo) / (hi - lo) n - 1/2 clamped to
-   [0, n - 1], mixed between voxels i0 = min(floor(g), n - 2) and i0 + 1 by
-   f = g - i0, along x, then y, then z. */
+/* The two grids of these tests as known wrong solutions of grid_lookup()
+   interpolate them, in closed form: their values are a sum of one function
+   h per axis, v = i + 2 j + 4 k (h(i) = i, two voxels an axis) or v = i^2 +
+   3 j^2 + 12 k^2 (h(i) = i^2), so their trilinear interpolation is the sum
+   over the axes of h interpolated linearly, as in squares_interpolated(),
+   at grid coordinates g from the fraction t of the box: g = t n - 1/2 in
+   the right solution. */
 enum { GRID_NO_OFFSET, GRID_CORNERS, GRID_NEAREST, GRID_WEIGHTS_SWAPPED, GRID_XZ_SWAPPED, GRID_WRONGS };
 static const char *const grid_mistakes[GRID_WRONGS] = {
     "g without its -1/2: the values sit at the voxel centres",
@@ -2789,54 +2791,48 @@ static const char *const grid_mistakes[GRID_WRONGS] = {
     "the weights swapped: voxel i0 + 1 weighs f = g - i0, voxel i0 weighs 1 - f",
     "x and z swapped in the index v[x + nx (y + ny z)]"};
 
-static double grid_as(int how, const float *v, const int32_t n[3], vr_vec3 lo, vr_vec3 hi, vr_vec3 x)
+static double separable_grid_as(int how, int squares, const double t[3], const int32_t n[3])
 {
-    long i0[3], i1[3];
-    double f[3], c[2][2];
-    int a, dy, dz;
+    static const double weight[2][3] = {{1, 2, 4}, {1, 3, 12}};
+    double sum = 0;
+    int a;
     for (a = 0; a < 3; a++) {
-        double t = (axis(x, a) - axis(lo, a)) / (axis(hi, a) - axis(lo, a));
-        double g = how == GRID_CORNERS ? t * (n[a] - 1) : how == GRID_NO_OFFSET ? t * n[a] : t * n[a] - 0.5;
-        g = g < 0 ? 0 : g > n[a] - 1 ? n[a] - 1 : g;
-        i0[a] = (long)g;
-        if (i0[a] + 1 >= n[a]) i0[a] = n[a] > 1 ? n[a] - 2 : 0;
-        i1[a] = n[a] > 1 ? i0[a] + 1 : 0;
-        f[a] = how == GRID_NEAREST ? 0 : how == GRID_WEIGHTS_SWAPPED ? 1 - (g - (double)i0[a]) : g - (double)i0[a];
+        double g = how == GRID_CORNERS ? t[a] * (n[a] - 1) : how == GRID_NO_OFFSET ? t[a] * n[a] : t[a] * n[a] - 0.5;
+        double c = fmin(fmax(g, 0), n[a] - 1), f, h0, h1;
+        int i0 = (int)fmin(floor(c), n[a] - 2);
+        if (n[a] < 2) continue;  /* one voxel, of h(0) = 0 */
+        f = how == GRID_NEAREST ? 0 : how == GRID_WEIGHTS_SWAPPED ? 1 - (c - i0) : c - i0;
+        h0 = squares ? i0 * i0 : i0;
+        h1 = squares ? (i0 + 1) * (i0 + 1) : i0 + 1;
+        sum += weight[squares][how == GRID_XZ_SWAPPED ? 2 - a : a] * (h0 + (h1 - h0) * f);
     }
-    for (dz = 0; dz < 2; dz++)
-        for (dy = 0; dy < 2; dy++) {
-            long j = dy ? i1[1] : i0[1], k = dz ? i1[2] : i0[2], at[2];
-            int e;
-            for (e = 0; e < 2; e++) {
-                long i = e ? i1[0] : i0[0];
-                at[e] = how == GRID_XZ_SWAPPED ? k + n[2] * (j + n[1] * i) : i + n[0] * (j + n[1] * k);
-            }
-            c[dz][dy] = lerp(v[at[0]], v[at[1]], f[0]);
-        }
-    return lerp(lerp(c[0][0], c[0][1], f[1]), lerp(c[1][0], c[1][1], f[1]), f[2]);
+    return sum;
 }
 
-/* What the wrong solutions give for m's grid of the values v, held by o, at x. */
-static void wrong_grids(wrong_number wrong[GRID_WRONGS], const vr_medium *m, const vr_object *o, const float *v,
-                        vr_vec3 x)
+/* What the wrong solutions give for m's grid held by o at x; x and z
+   swapped only for the grid of two voxels an axis, whose values stay a sum
+   per axis so read. Returns how many. */
+static int wrong_grids(wrong_number wrong[GRID_WRONGS], int squares, const vr_medium *m, const vr_object *o, vr_vec3 x)
 {
-    int how;
-    for (how = 0; how < GRID_WRONGS; how++) {
-        wrong[how].value = m->density.scale * grid_as(how, v, m->density.grid_size, o->min, o->max, x);
+    double t[3];
+    int a, how, n = squares ? GRID_WRONGS - 1 : GRID_WRONGS;
+    for (a = 0; a < 3; a++) t[a] = (axis(x, a) - axis(o->min, a)) / (axis(o->max, a) - axis(o->min, a));
+    for (how = 0; how < n; how++) {
+        wrong[how].value = m->density.scale * separable_grid_as(how, squares, t, m->density.grid_size);
         wrong[how].mistake = grid_mistakes[how];
     }
+    return n;
 }
 
-/* assert_near(density_at(x), expected, tol) for the grid of the values v
-   held by o, naming the wrong solutions of grid_lookup(). */
-static void expect_grid(const vr_medium *m, const vr_object *o, const float *v, vr_vec3 x, double expected,
-                        double tol)
+/* assert_near(density_at(x), expected, tol) for one of the two grids,
+   naming the wrong solutions of grid_lookup(). */
+static void expect_grid(int squares, const vr_medium *m, const vr_object *o, vr_vec3 x, double expected, double tol)
 {
     char what[96];
     wrong_number wrong[GRID_WRONGS];
+    int n = wrong_grids(wrong, squares, m, o, x);
     snprintf(what, sizeof what, "the grid's density at (%g, %g, %g)", x.x, x.y, x.z);
-    wrong_grids(wrong, m, o, v, x);
-    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, COUNT(wrong));
+    expect_near(what, density_at(NULL, m, o, x), expected, tol, wrong, n);
 }
 
 static void grid_should_interpolate_between_voxel_centres(void **state)
@@ -2857,18 +2853,18 @@ static void grid_should_interpolate_between_voxel_centres(void **state)
     s = scene_of(scene);
     m = &s->media[0];
     o = &s->objects[0];
-    expect_grid(m, o, values, v3(0.5, 0.5, 0.5), 2 * 0, 1e-12);      /* centres: the values */
-    expect_grid(m, o, values, v3(1.5, 0.5, 0.5), 2 * 1, 1e-12);
-    expect_grid(m, o, values, v3(1.5, 1.5, 1.5), 2 * 7, 1e-12);
-    expect_grid(m, o, values, v3(1, 1, 1), 2 * 3.5, 1e-12);          /* midpoint: the mean */
-    expect_grid(m, o, values, v3(1, 0.5, 1.5), 2 * 4.5, 1e-12);
-    expect_grid(m, o, values, v3(0.1, 0.2, 0.0), 2 * 0, 1e-12);      /* edges: clamped */
-    expect_grid(m, o, values, v3(2, 1, 0.3), 2 * (1 + 2 * 0.5), 1e-12);
+    expect_grid(0, m, o, v3(0.5, 0.5, 0.5), 2 * 0, 1e-12);      /* centres: the values */
+    expect_grid(0, m, o, v3(1.5, 0.5, 0.5), 2 * 1, 1e-12);
+    expect_grid(0, m, o, v3(1.5, 1.5, 1.5), 2 * 7, 1e-12);
+    expect_grid(0, m, o, v3(1, 1, 1), 2 * 3.5, 1e-12);          /* midpoint: the mean */
+    expect_grid(0, m, o, v3(1, 0.5, 1.5), 2 * 4.5, 1e-12);
+    expect_grid(0, m, o, v3(0.1, 0.2, 0.0), 2 * 0, 1e-12);      /* edges: clamped */
+    expect_grid(0, m, o, v3(2, 1, 0.3), 2 * (1 + 2 * 0.5), 1e-12);
     for (i = 0; i < 2; i++) {
         vr_vec3 x = v3(drawn(0, 2), drawn(0, 2), drawn(0, 2));
         wrong_number wrong[GRID_WRONGS];
-        wrong_grids(wrong, m, o, values, x);
-        graded_value("the density at a drawn point", density_at(NULL, m, o, x), 1e-12, wrong, COUNT(wrong));
+        int n = wrong_grids(wrong, 0, m, o, x);
+        graded_value("the density at a drawn point", density_at(NULL, m, o, x), 1e-12, wrong, n);
     }
     vr_scene_free(s);
     unlink(path);
@@ -2921,15 +2917,15 @@ static void grid_should_interpolate_a_grid_of_other_sizes_along_each_axis(void *
         for (p = 0; p < COUNT(points); p++) {
             double g[3];
             for (a = 0; a < 3; a++) g[a] = (points[p][a] - lo[a]) / (hi[a] - lo[a]) * n[a] - 0.5;
-            expect_grid(&s->media[0], &s->objects[0], values, v3(points[p][0], points[p][1], points[p][2]),
+            expect_grid(1, &s->media[0], &s->objects[0], v3(points[p][0], points[p][1], points[p][2]),
                         squares_interpolated(g, n), 1e-9);
         }
         {
             vr_vec3 x = v3(drawn(-1, 5), drawn(0, 2), drawn(2, 12));
             wrong_number wrong[GRID_WRONGS];
-            wrong_grids(wrong, &s->media[0], &s->objects[0], values, x);
+            int n_wrong = wrong_grids(wrong, 1, &s->media[0], &s->objects[0], x);
             graded_value("the density at a drawn point", density_at(NULL, &s->media[0], &s->objects[0], x), 1e-9, wrong,
-                         COUNT(wrong));
+                         n_wrong);
         }
         vr_scene_free(s);
         unlink(path);
@@ -3595,7 +3591,7 @@ static double hg_mu_as(int how, double g, double xi)
     if (how == HG_MU_NEGATED) mu = -mu;
     if (how == HG_MU_ISOTROPIC) mu = c;
     if (how == HG_MU_NOT_SQUARED) mu = (1 + g * g - (1 - g * g) / (1 - g + 2 * g * xi)) / (2 * g);
-    return mu < -1 ? -1 : mu > 1 ? 1 : mu;
+    return fmin(fmax(mu, -1), 1);  /* clamped, as hg_sample_mu() clamps */
 }
 
 /* A mean of standard error se that the grader z-tests against the
@@ -3964,97 +3960,63 @@ static void free_flights_should_be_exponential_in_a_homogeneous_medium(void **st
    channel's transmittance. The cases: grey, chromatic, thin (a majorant
    below 1), and a second, constant medium overlapping the puff (the
    decision between two media). */
-/* collision_event() as known wrong solutions write it, each one change
-   to its decision: the test's own copy of the decision of spectral
-   tracking, for the flights of wrong_flight_mean. (Other probabilities,
-   such as a P_s,k without its d_k, are no such mistake: with the weight
-   sigma_e / (sigma_bar P_e) any that are above 0 where sigma_e is keep the
-   estimate unbiased.) */
-enum { EVENT_SIGMA_N_IS_SIGMA_BAR, EVENT_ABSORPTION_NULL, EVENT_XI_UNSCALED, EVENT_NO_WEIGHT, EVENT_WRONGS };
+/* The flights of a grey puff held by a sphere, as known wrong solutions of
+   collision_event() decide them, with the random numbers that
+   free_flight() draws (track() is given code): a flight that leaves
+   counts its beta, one that ends 0. In grey media every probability P_e
+   and so every decision scales with the grey beta, which the test's flight
+   therefore keeps as one number. */
+enum { EVENT_SIGMA_N_IS_SIGMA_BAR, EVENT_ABSORPTION_NULL, EVENT_XI_UNSCALED, EVENT_WRONGS };
 static const char *const event_mistakes[EVENT_WRONGS] = {
     "sigma_n = sigma_bar, where the null coefficient is sigma_bar - sigma_t",
     "an absorption taken as a null collision: absorption ends the path",
-    "xi not scaled by the sum of the probabilities (xi *= total)",
-    "beta not weighted by sigma_e / (sigma_bar P_e), which keeps each channel unbiased"};
+    "xi not scaled by the sum of the probabilities (xi *= total)"};
 
-static int event_as(int how, const march *m, const double *d, vr_vec3 sigma_t, double sigma_bar, vr_vec3 *beta,
-                    double xi)
-{
-    vr_vec3 sigma_a = v3s(0), sigma_n;
-    double P_s[VR_MAX_OBJECTS], P_a, P_n, total;
-    int k;
-    for (k = 0; k < m->n; k++) sigma_a = add(sigma_a, scale(m->medium[k]->sigma_a, d[k]));
-    sigma_n = how == EVENT_SIGMA_N_IS_SIGMA_BAR ? v3s(sigma_bar) : sub(v3s(sigma_bar), sigma_t);
-    sigma_n = v3(max2(sigma_n.x, 0), max2(sigma_n.y, 0), max2(sigma_n.z, 0));
-    P_a = max3(mul(*beta, sigma_a));
-    P_n = max3(mul(*beta, sigma_n));
-    total = P_a + P_n;
-    for (k = 0; k < m->n; k++) total += P_s[k] = d[k] * max3(mul(*beta, m->medium[k]->sigma_s));
-    if (!(total > 0)) return COLLISION_ABSORBED;
-    if (how != EVENT_XI_UNSCALED) xi *= total;
-    if (xi < P_a) return how == EVENT_ABSORPTION_NULL ? COLLISION_NULL : COLLISION_ABSORBED;
-    xi -= P_a;
-    for (k = 0; k < m->n; k++) {
-        if (xi < P_s[k]) {
-            if (how != EVENT_NO_WEIGHT)
-                *beta = scale(mul(*beta, scale(m->medium[k]->sigma_s, d[k])), total / (sigma_bar * P_s[k]));
-            return k;
-        }
-        xi -= P_s[k];
-    }
-    if (!(P_n > 0)) return COLLISION_ABSORBED;
-    if (how != EVENT_NO_WEIGHT) *beta = scale(mul(*beta, sigma_n), total / (sigma_bar * P_n));
-    return COLLISION_NULL;
-}
-
-/* A free flight decided by event_as: the tentative collisions of track()
-   (given code, as free_flight() walks them, drawing the same random
-   numbers), the densities the test's own (constant or puff). */
 typedef struct {
-    rng    *rnd;
-    vr_vec3 beta;
-    int     how;
-} wrong_flight;
+    rng   *rnd;
+    double beta;  /* grey */
+    int    how;
+} grey_flight;
 
-/* d of a constant medium, or of a puff held by a sphere */
-static double own_density(const vr_medium *m, const vr_object *o, vr_vec3 x)
+static int grey_flight_collide(void *est, const march *m, double t, const majorant *maj)
 {
-    vr_vec3 p = sub(x, o->center);
-    double r2 = dot(p, p) / (o->radius * o->radius);
-    if (m->density.kind == VR_DENSITY_CONSTANT) return 1;
-    return r2 < 1 ? (1 - r2) * (1 - r2) : 0;
-}
-
-static int wrong_flight_collide(void *est, const march *m, double t, const majorant *maj)
-{
-    wrong_flight *f = est;
-    double d[VR_MAX_OBJECTS];
-    vr_vec3 x = ray_at(m->r, t), sigma_t = v3s(0);
-    int k;
-    for (k = 0; k < m->n; k++) {
-        d[k] = own_density(m->medium[k], m->object[k], x);
-        sigma_t = add(sigma_t, scale(add(m->medium[k]->sigma_a, m->medium[k]->sigma_s), d[k]));
+    grey_flight *f = est;
+    const vr_medium *med = m->medium[0];
+    vr_vec3 p = sub(ray_at(m->r, t), m->object[0]->center);
+    double q = dot(p, p) / (m->object[0]->radius * m->object[0]->radius), d = q < 1 ? (1 - q) * (1 - q) : 0;
+    double absorb = med->sigma_a.x * d, scatter = d * med->sigma_s.x, null = (med->sigma_a.x + med->sigma_s.x) * d;
+    double xi = rng_uniform(f->rnd);
+    null = max2(maj->sigma_bar - null, 0);
+    switch (f->how) {
+    case EVENT_SIGMA_N_IS_SIGMA_BAR:  /* P_n of sigma_bar, a null collision weighted by total / sigma_bar */
+        if (xi * (absorb + scatter + maj->sigma_bar) < absorb + scatter) return 0;
+        f->beta *= (absorb + scatter + maj->sigma_bar) / maj->sigma_bar;
+        return 1;
+    case EVENT_ABSORPTION_NULL:  /* a scattering alone ends the flight */
+        xi *= absorb + scatter + null;
+        return !(xi >= absorb && xi - absorb < scatter);
+    default:  /* xi in [0, 1) against P_a, P_s, P_n of 1 / scene unit */
+        if (xi < absorb || xi - absorb < scatter || !(null > 0)) return 0;
+        f->beta *= (absorb + scatter + null) / maj->sigma_bar;
+        return 1;
     }
-    return event_as(f->how, m, d, sigma_t, maj->sigma_bar, &f->beta, rng_uniform(f->rnd)) == COLLISION_NULL;
 }
 
-/* The mean over n flights along r, drawn from rnd, of beta for a flight
-   that leaves and 0 for one that ends, as wrong solution how decides. */
-static vr_vec3 wrong_flight_mean(const vr_scene *s, ray r, rng rnd, int n, int how)
+static double grey_flight_mean(const vr_scene *s, ray r, rng rnd, int n, int how)
 {
     render_context c = context_of(s, NULL, NULL);
-    wrong_flight f;
-    tracker tr = {wrong_flight_collide, NULL, NULL, NULL};
-    vr_vec3 sum = v3s(0);
+    grey_flight f;
+    tracker tr = {grey_flight_collide, NULL, NULL, NULL};
+    double sum = 0;
     int i;
     f.rnd = &rnd;
     f.how = how;
     tr.est = &f;
     for (i = 0; i < n; i++) {
-        f.beta = v3s(1);
-        if (track(&c, r, 0, INFINITY, &rnd, &tr)) sum = add(sum, f.beta);
+        f.beta = 1;
+        if (track(&c, r, 0, INFINITY, &rnd, &tr)) sum += f.beta;
     }
-    return scale(sum, 1.0 / n);
+    return sum / n;
 }
 
 /* assert_estimate_unbiased(e, expected, what), whose message names the
@@ -4128,11 +4090,11 @@ static void delta_tracking_transmittance_should_be_unbiased(void **state)
             int end = free_flight(ctx(s), r, INFINITY, &beta, &L_e, &rnd, &t, &g, &collisions);
             estimate_add(&e, end == FLIGHT_LEAVES ? beta : v3s(0));
         }
-        for (how = 0; how < EVENT_WRONGS; how++) {
-            wrong[how].value = wrong_flight_mean(s, r, rng_for_pixel(13, i), 20000, how);
+        for (how = 0; how < EVENT_WRONGS && i == 0; how++) {  /* the grey puff */
+            wrong[how].value = v3s(grey_flight_mean(s, r, rng_for_pixel(13, i), 20000, how));
             wrong[how].mistake = event_mistakes[how];
         }
-        expect_unbiased(&e, T, scenes[i], wrong, COUNT(wrong));
+        expect_unbiased(&e, T, scenes[i], wrong, i == 0 ? EVENT_WRONGS : 0);
         vr_scene_free(s);
     }
 }
