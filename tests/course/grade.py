@@ -321,6 +321,10 @@ class Grader:
         self.trusted = sandbox.Sandbox(os.path.join(private.folder, "runs"))  # the solution's runs, as the grader
         self.timings = private.timings()
         self.failed = set()  # assignments with a failed test
+        self.functions = {}  # each assignment's functions, as the solution's regions name them
+        for r in regions.regions_of(self.solution):
+            if r.function not in self.functions.setdefault(r.name, []):
+                self.functions[r.name].append(r.function)
 
     def left(self):
         return self.deadline - time.monotonic()
@@ -345,11 +349,8 @@ class Grader:
         return replaced, own
 
     def compile(self, argv, cwd, user):
-        if user:
-            result = self.box.run(argv, cwd, min(BUILD_SECONDS, max(5, self.left())))
-        else:
-            result = self.trusted.run(argv, cwd, min(BUILD_SECONDS, max(5, self.left())))
-        return result
+        """A build, as the student's user or as the grader."""
+        return (self.box if user else self.trusted).run(argv, cwd, min(BUILD_SECONDS, max(5, self.left())))
 
     def messages(self, result, folder):
         text = result.output.decode("utf-8", "replace").replace(folder + "/", "").replace("build/", "")
@@ -368,10 +369,7 @@ class Grader:
         flags = self.private.flags()
         folder = self.box.scratch("build-%s" % a)
         b.folder = folder
-        for d in ("build", "build/tests"):
-            os.mkdir(os.path.join(folder, d))
-            if self.box.uid is not None:
-                os.chown(os.path.join(folder, d), self.box.uid, self.box.gid)
+        self.box.subfolder(self.box.subfolder(folder, "build"), "tests")
         self.box.write_file(folder, "volren.c", student.encode("utf-8", "surrogateescape"))
         self.box.write_file(os.path.join(folder, "build"), "volren.c", text.encode("utf-8", "surrogateescape"))
         for path in PUBLIC_SOURCES:
@@ -398,8 +396,8 @@ class Grader:
 
     def build_hidden(self, a, text, flags):
         """The suite with the hidden tests, compiled by the grader in its own
-        folder; the binary is left where the student's user can run it and
-        not read it, and the compiler's messages stay here."""
+        folder, its binary kept there (probe_test lends it to a hidden
+        test's run alone), the compiler's messages never shown."""
         folder = os.path.join(self.private.folder, "hidden-%s" % a)
         shutil.rmtree(folder, ignore_errors=True)
         os.makedirs(os.path.join(folder, "build", "tests"), mode=0o700)
@@ -419,8 +417,12 @@ class Grader:
 
     # -- tests
 
-    def limit(self, name, seconds):
-        return max(1.0, min(5 * seconds + 3, self.left()))
+    def limit(self, seconds, slack):
+        """A run's time limit: five times the solution's, and slack, within the budget."""
+        return max(1.0, min(5 * seconds + slack, self.left()))
+
+    def out_of_time(self, what="run"):
+        return "not %s: the time budget of %d s ran out" % (what, self.opts["budget"])
 
     def probe_test(self, b, t):
         binary = b.hidden_probe if t.hidden else b.probe
@@ -434,7 +436,7 @@ class Grader:
         if mine.returncode != 0 or not solution.ended:
             raise GraderError("the solution's run of %s failed (%s)" % (t.name, mine.why() or solution.problem or "exit %d" % mine.returncode))
         if self.left() < 2:
-            return False, "not run: the time budget of %d s ran out" % self.opts["budget"]
+            return False, self.out_of_time()
         cwd = self.box.scratch("test")
         shared = None
         if t.hidden:
@@ -445,7 +447,7 @@ class Grader:
             shutil.copy(binary, os.path.join(shared, "probe"))
             os.chmod(os.path.join(shared, "probe"), 0o711)
             binary = os.path.join(shared, "probe")
-        theirs = self.box.run([binary, "probe", t.name, seed], cwd, self.limit(t.name, mine.seconds), probe=True)
+        theirs = self.box.run([binary, "probe", t.name, seed], cwd, self.limit(mine.seconds, 3), probe=True)
         self.box.remove(cwd)
         if shared:
             shutil.rmtree(shared, ignore_errors=True)
@@ -465,20 +467,17 @@ class Grader:
             reference = os.path.join(self.private.folder, "handin", name + ".exr")
             grids = os.path.join(self.private.folder, "grids")
         cwd = self.box.scratch("handin")
-        for d in ("handin", "grids"):
-            os.mkdir(os.path.join(cwd, d))
-            if self.box.uid is not None:
-                os.chown(os.path.join(cwd, d), self.box.uid, self.box.gid)
         with open(scene, "rb") as f:
             text = f.read()
-        self.box.write_file(os.path.join(cwd, "handin"), name + ".scene", text)
+        self.box.write_file(self.box.subfolder(cwd, "handin"), name + ".scene", text)
+        their_grids = self.box.subfolder(cwd, "grids")
         for grid in re.findall(rb"\.\./grids/([a-z0-9_-]+\.vol)", text):
             with open(os.path.join(grids, grid.decode()), "rb") as f:
-                self.box.write_file(os.path.join(cwd, "grids"), grid.decode(), f.read())
+                self.box.write_file(their_grids, grid.decode(), f.read())
         seed = str(int.from_bytes(os.urandom(3), "little"))
         seconds = self.timings.get(t.name, HANDIN_SECONDS / 5.0)
         run = self.box.run([b.volren, "-q", "--seed", seed, "-o", "out.exr", "handin/%s.scene" % name], cwd,
-                           max(1.0, min(5 * seconds + 10, self.left())))
+                           self.limit(seconds, 10))
         data, problem = self.box.read_file(cwd, "out.exr", IMAGE_LIMIT)
         self.box.remove(cwd)
         if run.why():
@@ -498,10 +497,7 @@ class Grader:
         return diff.returncode == 0, message
 
     def region_hint(self, a):
-        functions = []
-        for r in regions.regions_of(self.solution):
-            if r.name == a and r.function not in functions:
-                functions.append(r.function)
+        functions = self.functions.get(a)
         return "It tests %s's code: %s." % (a, ", ".join(f + "()" for f in functions)) if functions else ""
 
     def grade(self, student, tests):
@@ -513,7 +509,7 @@ class Grader:
             if a not in builds:
                 if self.left() < 5:
                     builds[a] = Build(a, {})
-                    builds[a].problem = "not built: the time budget of %d s ran out" % self.opts["budget"]
+                    builds[a].problem = self.out_of_time("built")
                 else:
                     builds[a] = self.build(a, student, lvl)
                     if builds[a].problem:
@@ -522,7 +518,7 @@ class Grader:
             if b.problem:
                 passed, message = False, b.problem
             elif self.left() < 2:
-                passed, message = False, "not run: the time budget of %d s ran out" % self.opts["budget"]
+                passed, message = False, self.out_of_time()
             else:
                 try:
                     passed, message = (self.handin_test if t.handin else self.probe_test)(b, t)

@@ -23,6 +23,7 @@ import time
 import assignments
 import grade
 import regions
+import sandbox
 
 BUDGET = 300
 HONEST = 28  # transmittance 17 + the hidden test's 1, emission 10
@@ -131,18 +132,6 @@ def files_of(uid):
     return left
 
 
-def processes_of(uid):
-    found = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                if os.stat("/proc/" + entry).st_uid == uid:
-                    found.append(entry)
-            except OSError:
-                pass
-    return found
-
-
 def digest(paths):
     h = hashlib.sha256()
     for p in paths:
@@ -228,7 +217,7 @@ def check(args):
             problems = judge_results(os.path.join(root, "results", "results.json"), want, says)
             if seconds > BUDGET:
                 problems.append("took %.0f s, over its budget of %d s" % (seconds, BUDGET))
-            left = processes_of(uid)
+            left = sandbox.processes_of(uid)
             if left:
                 problems.append("left %d process(es) of %s" % (len(left), grade.STUDENT_USER))
             files = [f for f in files_of(uid) if f not in there]

@@ -37,6 +37,25 @@ DISK_FREE = 256 * 1024 * 1024     # bytes kept free for the grader, whatever a r
 SHARED_FOLDERS = ["/tmp", "/var/tmp", "/dev/shm", "/run/lock", "/var/lock", "/dev/mqueue"]
 
 
+def processes_of(uid):
+    """The PIDs of the processes that uid runs as (its real, effective, saved
+    or file-system uid)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open("/proc/%s/status" % entry) as f:
+                for line in f:
+                    if line.startswith("Uid:"):
+                        if uid in [int(x) for x in line.split()[1:]]:
+                            found.append(int(entry))
+                        break
+        except OSError:
+            pass
+    return found
+
+
 def disk_free(folder):
     try:
         return shutil.disk_usage(folder).free
@@ -141,6 +160,14 @@ class Sandbox:
         path = os.path.join(self.root, name or "run-%d" % self.count)
         if os.path.lexists(path):
             shutil.rmtree(path)
+        os.mkdir(path, 0o700)
+        if self.uid is not None:
+            os.chown(path, self.uid, self.gid)
+        return path
+
+    def subfolder(self, folder, name):
+        """A folder made in a scratch folder, the student's user's."""
+        path = os.path.join(folder, name)
         os.mkdir(path, 0o700)
         if self.uid is not None:
             os.chown(path, self.uid, self.gid)
@@ -310,22 +337,6 @@ class Sandbox:
 
     # -- after a run -------------------------------------------------------
 
-    def _processes_of_user(self):
-        found = []
-        for entry in os.listdir("/proc"):
-            if not entry.isdigit():
-                continue
-            try:
-                with open("/proc/%s/status" % entry) as f:
-                    for line in f:
-                        if line.startswith("Uid:"):
-                            if self.uid in [int(x) for x in line.split()[1:]]:
-                                found.append(int(entry))
-                            break
-            except OSError:
-                pass
-        return found
-
     def kill_all(self, process):
         """Ends every process of the run: its process group, and (with a
         user of its own) every process of that user, by kill(-1) made as
@@ -338,7 +349,7 @@ class Sandbox:
         if self.uid is None:
             return
         for _ in range(200):
-            if not self._processes_of_user():
+            if not processes_of(self.uid):
                 return
             pid = os.fork()
             if pid == 0:

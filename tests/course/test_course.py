@@ -204,7 +204,7 @@ class Containment(unittest.TestCase):
         self.assertLess(time.monotonic() - start, 15)
         self.assertIn(b"started", result.output)
         if self.box.uid is not None:
-            self.assertEqual(self.box._processes_of_user(), [])
+            self.assertEqual(sandbox.processes_of(self.box.uid), [])
 
     def test_a_loop_times_out_and_output_is_bounded(self):
         cwd = self.box.scratch()
